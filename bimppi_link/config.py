@@ -1,0 +1,176 @@
+"""Vehicle, controller, mixer and PWM-map configuration: YAML -> validated, frozen objects.
+
+A configuration file is either complete, or starts with ``extends: <name or path>`` and
+overrides only what it names (``configs/tuned.yaml`` extends the shipped ``paper`` vehicle).
+The shipped default is ``bimppi_link/data/paper.yaml``; docs/configuration.md lists each key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from . import schema
+from .schema import ConfigError, field, in_range, non_negative, one_of, positive
+
+CONTROLLER_KINDS = ("sdre", "integral_sdre", "servo_sdre", "pid")
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    x_m: float = field(doc="m, forward of the centre of mass (body x, FLU)")
+    y_m: float = field(doc="m, left of the centre of mass (body y, FLU)")
+    spin: str = field(check=one_of("cw", "ccw"), doc="propeller spin seen from above")
+    output: int = field(check=in_range(1, 4), doc="autopilot output channel (SERVOn)")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    mass_kg: float = field(check=positive, doc="kg")
+    inertia_kg_m2: tuple[float, float, float] = field(doc="kg m^2, (Ixx, Iyy, Izz)")
+    gravity_m_s2: float = field(check=positive, doc="m/s^2")
+    com_to_pipe_axis_m: float = field(check=positive, doc="m, r_ctr when landed")
+    max_motor_force_n: float = field(check=positive, doc="N, fmax of one motor")
+    yaw_drag_ratio_m: float = field(check=positive, doc="m, kd = c_d / c_t")
+    motors: tuple[MotorConfig, ...] = field(doc="paper numbering, motor 1 first")
+
+    def validate(self) -> None:
+        for i, value in enumerate(self.inertia_kg_m2):
+            if value <= 0:
+                raise ConfigError(f"inertia_kg_m2[{i}]", f"must be > 0, got {value!r}")
+        if len(self.motors) != 4:
+            raise ConfigError("motors", f"must list 4 motors, got {len(self.motors)}")
+        outputs = [m.output for m in self.motors]
+        if sorted(outputs) != [1, 2, 3, 4]:
+            raise ConfigError("motors", f"outputs must be 1..4 once each, got {outputs}")
+        # The allocation must be invertible, or the vehicle cannot be flown.
+        from .vehicle import allocation_matrix  # local: vehicle imports this module
+
+        import numpy as np
+
+        cond = np.linalg.cond(allocation_matrix(self))
+        if not np.isfinite(cond) or cond > 1e8:
+            raise ConfigError("motors", "layout gives a singular allocation matrix "
+                                        "(check positions and spin directions)")
+
+    @property
+    def roll_inertia_about_pipe(self) -> float:
+        """kg m^2: m r^2 + Ixx, the inertia of the constrained rotation (eq. 23)."""
+        return self.mass_kg * self.com_to_pipe_axis_m**2 + self.inertia_kg_m2[0]
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * self.gravity_m_s2
+
+
+@dataclass(frozen=True)
+class SdreWeights:
+    q11: float = field(check=positive, doc="weight on the angle error")
+    q22: float = field(check=positive, doc="weight on the rate error")
+    r: float = field(check=positive, doc="weight on the torque")
+
+
+@dataclass(frozen=True)
+class ServoWeights:
+    q_integral: float = field(check=positive, doc="weight on the integral of the angle error")
+    q11: float = field(check=positive)
+    q22: float = field(check=positive)
+    r: float = field(check=positive)
+
+
+@dataclass(frozen=True)
+class PidGains:
+    kp: float = field(check=non_negative, doc="N m / rad")
+    ki: float = field(check=non_negative, doc="N m / (rad s)")
+    kd: float = field(check=non_negative, doc="N m s / rad")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    kind: str = field(check=one_of(*CONTROLLER_KINDS))
+    sdre: SdreWeights = field()
+    integral_gain: float = field(check=non_negative, doc="K_I, N m / (rad s)")
+    servo: ServoWeights = field()
+    pid: PidGains = field()
+    gravity_feedforward: bool = field(doc="add the model's gravity torque (off in the paper)")
+    integrator_limit_nm: float = field(check=positive, doc="N m, |K_I * integral| bound")
+
+
+@dataclass(frozen=True)
+class InspectionConfig:
+    contact_margin: float = field(check=positive,
+                                  doc="push toward the pipe >= margin * m g")
+    max_rate_deg_s: float = field(check=in_range(0.0, 90.0, open_low=True), doc="deg/s")
+    collective_ramp_s: float = field(check=positive, doc="s, 0 -> contact push on entry")
+
+
+@dataclass(frozen=True)
+class PwmConfig:
+    deadband_us: int = field(check=in_range(0, 200), doc="us each side of 1500 with no thrust")
+    thrust_expo: float = field(check=in_range(0.0, 1.0),
+                               doc="like MOT_THST_EXPO: 0 linear, 1 quadratic")
+
+
+@dataclass(frozen=True)
+class Config:
+    vehicle: VehicleConfig = field()
+    controller: ControllerConfig = field()
+    inspection: InspectionConfig = field()
+    pwm: PwmConfig = field()
+
+    def validate(self) -> None:
+        v = self.vehicle
+        push = self.inspection.contact_margin * v.weight_n
+        if self.inspection.contact_margin <= 1.0:
+            raise ConfigError("inspection.contact_margin",
+                              f"contact push {push:.2f} N is not above m g = {v.weight_n:.2f} N: "
+                              "the vehicle would fall off the bottom of the pipe")
+        available = len(v.motors) * v.max_motor_force_n
+        if push >= available:
+            raise ConfigError("inspection.contact_margin",
+                              f"contact push {push:.2f} N leaves no torque: the motors give at "
+                              f"most {available:.2f} N")
+
+
+SHIPPED = {"paper": "paper.yaml"}
+
+
+def shipped_text(name: str = "paper") -> str:
+    return resources.files("bimppi_link.data").joinpath(SHIPPED[name]).read_text("utf-8")
+
+
+def _resolve(source: str | Path | None) -> dict[str, Any]:
+    """The raw mapping for a shipped name, a file path, or the default."""
+    if source is None or str(source) in SHIPPED:
+        import yaml
+
+        data = yaml.safe_load(shipped_text(str(source or "paper")))
+        return data
+    path = Path(source)
+    data = schema.load_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError("", f"{path}: the top level must be a mapping")
+    base = data.pop("extends", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError("extends", "must name a shipped configuration or a file")
+        base_source: str | Path = base if base in SHIPPED else path.parent / base
+        data = schema.deep_merge(_resolve(base_source), data)
+    return data
+
+
+def load(source: str | Path | None = None) -> Config:
+    """Load and validate a configuration (None = the shipped paper vehicle)."""
+    return from_mapping(_resolve(source))
+
+
+def from_mapping(data: Any) -> Config:
+    return schema.build(Config, data)
+
+
+def replace(cfg: Any, **changes: Any) -> Any:
+    """A copy of a frozen config object with some fields changed, validated again."""
+    return dataclasses.replace(cfg, **changes)

@@ -1,0 +1,192 @@
+"""The BiMPPI MAVLink contract, v1: every number the companion, the ground station and the
+SITL vehicle must agree on, in one place. docs/contract.md explains each one.
+
+Pure data and tiny pure helpers only: importing this module opens no socket.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+CONTRACT_VERSION = 1
+
+# --- identity -------------------------------------------------------------------------------
+DEFAULT_SYSID = 1
+AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
+COMPANION_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER; never 255/0, a GCS identity
+DEFAULT_GCS_SYSID = 255
+GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
+
+# MAV_TYPE / MAV_AUTOPILOT values, spelt out so that this module needs no pymavlink import.
+MAV_TYPE_QUADROTOR = 2
+MAV_TYPE_GCS = 6
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+
+# --- message and command ids ----------------------------------------------------------------
+MSG_HEARTBEAT = 0
+MSG_SET_MODE = 11
+MSG_ATTITUDE = 30
+MSG_SERVO_OUTPUT_RAW = 36
+MSG_RC_CHANNELS = 65
+MSG_COMMAND_LONG = 76
+MSG_COMMAND_ACK = 77
+MSG_SET_ACTUATOR_CONTROL_TARGET = 139
+MSG_ACTUATOR_CONTROL_TARGET = 140
+MSG_NAMED_VALUE_FLOAT = 251
+MSG_STATUSTEXT = 253
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_PLAN_START = 31010  # MAV_CMD_USER_1
+MAV_CMD_PLAN_ABORT = 31011  # MAV_CMD_USER_2
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+MAV_SEVERITY_CRITICAL = 2
+MAV_SEVERITY_ERROR = 3
+MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_NOTICE = 5
+MAV_SEVERITY_INFO = 6
+
+
+# --- autopilot modes (HEARTBEAT.custom_mode) ------------------------------------------------
+class CopterMode(IntEnum):
+    STABILIZE = 0
+    ALT_HOLD = 2
+    GUIDED = 4
+    LOITER = 5
+    LAND = 9
+    REVERSE = 50
+    INSPECT = 51
+
+
+# The four-letter names ArduPilot logs and shows (Mode::name4()).
+MODE_NAME4 = {CopterMode.REVERSE: "REVR", CopterMode.INSPECT: "INSP"}
+
+# Modes the contract adds to ArduCopter's stock list; pymavlink learns them in
+# bimppi_link.link.modes (the single place that extends mavutil.mode_mapping_acm).
+CONTRACT_MODES = {int(CopterMode.REVERSE): "REVERSE", int(CopterMode.INSPECT): "INSPECT"}
+
+
+class Regime(IntEnum):
+    """The three operating regimes of the paper, which fix each motor's thrust direction.
+
+    The value is also the companion's HEARTBEAT custom_mode and DO_SET_MODE param2 on the
+    GCS -> companion link.
+    """
+
+    N = 0  # normal flight: forces 0..+fmax
+    R = 1  # reverse (inverted) flight: forces -fmax..0
+    I = 2  # inspection on the pipe: forces -fmax..+fmax  # noqa: E741
+
+
+def regime_of_mode(custom_mode: int) -> Regime:
+    """Which regime an autopilot custom_mode belongs to: any stock mode is N."""
+    if custom_mode == CopterMode.REVERSE:
+        return Regime.R
+    if custom_mode == CopterMode.INSPECT:
+        return Regime.I
+    return Regime.N
+
+
+# --- PWM ------------------------------------------------------------------------------------
+PWM_MIN = 1000
+PWM_NEUTRAL = 1500  # zero thrust in every mode; disarmed and idle outputs are this, never 1000
+PWM_MAX = 2000
+PWM_HALF_RANGE = 500
+
+PWM_RANGE = {
+    Regime.N: (PWM_NEUTRAL, PWM_MAX),
+    Regime.R: (PWM_MIN, PWM_NEUTRAL),
+    Regime.I: (PWM_MIN, PWM_MAX),
+}
+
+# Sign of the force each motor may produce in each regime, as (lowest, highest) in units of fmax.
+FORCE_RANGE_UNITS = {Regime.N: (0.0, 1.0), Regime.R: (-1.0, 0.0), Regime.I: (-1.0, 1.0)}
+
+MOTOR_COUNT = 4
+
+
+def control_from_pwm(pwm: int) -> float:
+    """SET_ACTUATOR_CONTROL_TARGET.controls[i] for a motor PWM (the contract's linear map)."""
+    return (pwm - PWM_NEUTRAL) / PWM_HALF_RANGE
+
+
+def pwm_from_control(control: float) -> int:
+    """What the autopilot writes for a validated control value: round(1500 + 500 c)."""
+    return int(math.floor(PWM_NEUTRAL + PWM_HALF_RANGE * control + 0.5))
+
+
+# --- actuator stream ------------------------------------------------------------------------
+ACTUATOR_GROUP = 3  # SET_ACTUATOR_CONTROL_TARGET.group_mlx
+CONTROL_SLOT_PHI_REF = 4
+CONTROL_SLOT_PHI = 5
+CONTROL_SLOT_TORQUE = 6
+CONTROL_SLOT_RESERVED = 7
+
+
+class EchoState(IntEnum):
+    """ACTUATOR_CONTROL_TARGET.group_mlx in the autopilot's echo."""
+
+    NOT_INSPECTING = 0
+    ACTIVE = 1
+    HOLD = 2
+
+
+class FrameRejection(IntEnum):
+    """Why the autopilot dropped an actuator frame (each has its own counter)."""
+
+    TARGET = 0  # target_system/target_component not ours
+    GROUP = 1  # group_mlx != ACTUATOR_GROUP
+    NOT_FINITE = 2  # any control or time is NaN/inf
+    OUT_OF_RANGE = 3  # any of controls[0..3] outside [-1, 1]
+    TIME_NOT_INCREASING = 4  # time_usec <= last accepted
+
+
+INSP_TMO_MS_DEFAULT = 100  # no valid frame for this long -> HOLD
+ENTRY_FRAMES = 5  # valid frames needed ...
+ENTRY_WINDOW_MS = 100  # ... within this window before INSPECT is accepted
+RESUME_FRAMES = 5  # consecutive fresh frames that end HOLD
+REJECTION_TEXT_PERIOD_S = 1.0  # at most one STATUSTEXT a second about dropped frames
+
+TEXT_STREAM_LOST = "INSP: stream lost, HOLD"
+TEXT_STREAM_RESUMED = "INSP: resumed"
+
+# --- telemetry ------------------------------------------------------------------------------
+ATTITUDE_RATE_HZ_DEFAULT = 200.0
+ATTITUDE_RATE_HZ_RANGE = (50.0, 400.0)
+RC_CHANNELS_RATE_HZ_DEFAULT = 10.0
+SERVO_OUTPUT_RATE_HZ_DEFAULT = 10.0
+HEARTBEAT_PERIOD_S = 1.0
+
+# RC channel assignment (ArduPilot defaults: RCMAP_ROLL=1, PITCH=2, THROTTLE=3, YAW=4; FLTMODE_CH=5)
+RC_CHANNEL_ROLL = 1
+RC_CHANNEL_PITCH = 2
+RC_CHANNEL_THROTTLE = 3
+RC_CHANNEL_YAW = 4
+RC_CHANNEL_MODE = 5
+
+
+# --- GCS -> companion commands --------------------------------------------------------------
+class PlanKind(IntEnum):
+    FULL_PERIMETER = 0
+    TOP_TO_BOTTOM = 1
+    BOTTOM_TO_TOP = 2
+
+
+PLAN_NAMES = {
+    PlanKind.FULL_PERIMETER: "full",
+    PlanKind.TOP_TO_BOTTOM: "top-bottom",
+    PlanKind.BOTTOM_TO_TOP: "bottom-top",
+}

@@ -1,0 +1,192 @@
+"""Mappings (parsed YAML) -> frozen dataclasses, refusing anything doubtful.
+
+Every section of every configuration file in the project (vehicle, controller, companion,
+SITL) is a frozen dataclass whose fields carry their own checks. `build` walks the mapping
+and names the offending key in dotted form (``vehicle.mass_kg``) with the reason, so an
+operator never has to guess which line of a file is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+Check = Callable[[Any], str | None]  # returns the reason a value is refused, or None
+
+
+class ConfigError(ValueError):
+    """A configuration value was refused; `key` is the dotted path to it."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}" if key else reason)
+
+
+def field(default: Any = dataclasses.MISSING, *, check: Check | None = None, doc: str = "",
+          default_factory: Any = dataclasses.MISSING) -> Any:
+    """A dataclass field with a validity check and a one-line description (units first)."""
+    return dataclasses.field(default=default, default_factory=default_factory,
+                             metadata={"check": check, "doc": doc})
+
+
+# --- reusable checks ------------------------------------------------------------------------
+def positive(value: float) -> str | None:
+    return None if value > 0 else f"must be > 0, got {value!r}"
+
+
+def non_negative(value: float) -> str | None:
+    return None if value >= 0 else f"must be >= 0, got {value!r}"
+
+
+def in_range(low: float, high: float, *, open_low: bool = False) -> Check:
+    def check(value: float) -> str | None:
+        ok = (value > low if open_low else value >= low) and value <= high
+        bracket = "(" if open_low else "["
+        return None if ok else f"must be in {bracket}{low}, {high}], got {value!r}"
+    return check
+
+
+def one_of(*allowed: Any) -> Check:
+    def check(value: Any) -> str | None:
+        return None if value in allowed else f"must be one of {list(allowed)}, got {value!r}"
+    return check
+
+
+def _is_instance(value: Any, hint: Any) -> bool:
+    origin = typing.get_origin(hint)
+    if hint is Any:
+        return True
+    if origin in (typing.Union, types.UnionType):
+        return any(_is_instance(value, arg) for arg in typing.get_args(hint))
+    if hint is type(None):
+        return value is None
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    return isinstance(value, origin or hint)
+
+
+def _type_name(hint: Any) -> str:
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(hint))
+    if hint is type(None):
+        return "null"
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        return "list"
+    return getattr(hint, "__name__", str(hint))
+
+
+def _convert(value: Any, hint: Any, key: str) -> Any:
+    """Coerce one YAML value to the field's type, refusing what does not fit."""
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        return build(hint, value, key)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        non_none = [a for a in args if a is not type(None)]
+        if len(non_none) == 1:
+            return _convert(value, non_none[0], key)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(key, f"must be a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(key, f"must have {len(args)} entries, got {len(value)}")
+        return tuple(_convert(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args,
+                                                                                   strict=True)))
+    if not _is_instance(value, hint):
+        raise ConfigError(key, f"must be {_type_name(hint)}, got {type(value).__name__} "
+                               f"{value!r}")
+    if hint is float:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(key, f"must be a finite number, got {value!r}")
+    return value
+
+
+def build(cls: type[T], data: Any, path: str = "") -> T:
+    """Build dataclass `cls` from mapping `data`; every refusal names its dotted key."""
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(path, f"must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(map(str, data)) - set(fields))
+    if unknown:
+        key = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise ConfigError(key, f"unknown key (known: {', '.join(sorted(fields))})")
+    values: dict[str, Any] = {}
+    for name, f in fields.items():
+        key = f"{path}.{name}" if path else name
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(key, "missing value")
+            continue
+        raw = data[name]
+        if raw is None and f.default is None:
+            values[name] = None
+            continue
+        value = _convert(raw, hints[name], key)
+        check = f.metadata.get("check")
+        if check is not None and value is not None:
+            reason = check(value)
+            if reason:
+                raise ConfigError(key, reason)
+        values[name] = value
+    obj = cls(**values)
+    validate = getattr(obj, "validate", None)
+    if validate is not None:
+        try:
+            validate()
+        except ConfigError as exc:
+            raise ConfigError(f"{path}.{exc.key}" if path and exc.key else exc.key or path,
+                              exc.reason) from None
+    return obj
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; a syntax error names the file and line."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError("", f"cannot read {p}: {exc.strerror}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError("", f"{p}{where}: not valid YAML ({getattr(exc, 'problem', exc)})") \
+            from None
+
+
+def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """`override` on top of `base`, mapping by mapping (lists replace whole)."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
