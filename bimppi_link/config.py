@@ -47,9 +47,9 @@ class VehicleConfig:
         if sorted(outputs) != [1, 2, 3, 4]:
             raise ConfigError("motors", f"outputs must be 1..4 once each, got {outputs}")
         # The allocation must be invertible, or the vehicle cannot be flown.
-        from .vehicle import allocation_matrix  # local: vehicle imports this module
-
         import numpy as np
+
+        from .vehicle import allocation_matrix  # local: vehicle imports this module
 
         cond = np.linalg.cond(allocation_matrix(self))
         if not np.isfinite(cond) or cond > 1e8:

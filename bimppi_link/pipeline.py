@@ -1,0 +1,93 @@
+"""The per-sample data path of inspection, as one pure object:
+
+    roll (wrapped) -> unwrap -> controller -> mixer -> PWM map -> actuator controls
+
+The companion daemon, the offline simulation and the tests all run this same code; only the
+sockets around it differ. No I/O, no allocation beyond a few tuples per sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .config import Config
+from .control import RollController, make_controller
+from .mixer import Mixer
+from .plant import TWO_PI, PipeRotation
+from .protocol import PWM_HALF_RANGE, PWM_NEUTRAL, Regime
+from .pwm import NEUTRAL_OUTPUT, ThrustCurve
+from .vehicle import Allocation
+
+
+class Unwrapper:
+    """Continuous angle from samples wrapped into (-pi, pi] (ATTITUDE.roll wraps at +-pi)."""
+
+    def __init__(self) -> None:
+        self._last_wrapped: float | None = None
+        self.angle = 0.0
+
+    def reset(self, unwrapped: float | None = None) -> None:
+        """Forget history; the next sample starts at `unwrapped`'s turn (or turn 0)."""
+        self._last_wrapped = None
+        if unwrapped is not None:
+            self.angle = unwrapped
+
+    def update(self, wrapped: float) -> float:
+        if self._last_wrapped is None:
+            # First sample: pick the turn nearest the angle we believe we are at.
+            turns = round((self.angle - wrapped) / TWO_PI)
+            self.angle = wrapped + turns * TWO_PI
+        else:
+            delta = wrapped - self._last_wrapped
+            delta -= TWO_PI * math.floor((delta + math.pi) / TWO_PI)
+            self.angle += delta
+        self._last_wrapped = wrapped
+        return self.angle
+
+
+@dataclass(frozen=True, slots=True)
+class InspectionOutput:
+    pwm: tuple[int, int, int, int]  # output-channel order (SERVO1..4)
+    controls: tuple[float, float, float, float]  # (pwm - 1500) / 500, output order
+    forces: tuple[float, float, float, float]  # N, paper motor order, as commanded
+    torque_demand: float  # N m, the controller's output
+    torque: float  # N m, what the mixer kept
+    saturated: bool
+    fault: bool  # non-finite input somewhere: neutral output
+
+
+class InspectionPipeline:
+    """Controller + mixer + PWM map for regime I, built from one configuration."""
+
+    def __init__(self, cfg: Config, controller: RollController | None = None) -> None:
+        self.cfg = cfg
+        self.allocation = Allocation.from_vehicle(cfg.vehicle)
+        self.plant = PipeRotation.from_vehicle(cfg.vehicle)
+        self.controller = controller or make_controller(cfg.controller, self.plant)
+        self.mixer = Mixer(self.allocation, cfg.vehicle.max_motor_force_n)
+        self.curve = ThrustCurve(cfg.vehicle.max_motor_force_n, cfg.pwm.deadband_us,
+                                 cfg.pwm.thrust_expo)
+        self.contact_push = cfg.inspection.contact_margin * cfg.vehicle.weight_n
+        self._outputs = self.allocation.output_of_motor
+
+    def step(self, phi: float, phi_dot: float, phi_ref: float, phi_ref_dot: float, dt: float,
+             push: float) -> InspectionOutput:
+        """One sample. Never raises on bad numbers: a non-finite input gives neutral output."""
+        if not all(map(math.isfinite, (phi, phi_dot, phi_ref, phi_ref_dot, dt, push))) \
+                or dt <= 0.0:
+            return InspectionOutput(NEUTRAL_OUTPUT, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0),
+                                    0.0, 0.0, True, True)
+        lo_t, hi_t = self.mixer.roll_torque_limits(min(max(push, 0.0), self.mixer.max_push()))
+        limit = min(-lo_t, hi_t)
+        demand = self.controller.step(phi, phi_dot, phi_ref, phi_ref_dot, dt, limit)
+        mix = self.mixer.mix_inspect(push, demand)
+        out = self.curve.pwm_for_forces(mix.forces, Regime.I)
+        pwm_by_output = [PWM_NEUTRAL] * 4
+        for motor, output in enumerate(self._outputs):
+            pwm_by_output[output] = out.pwm[motor]
+        pwm = tuple(pwm_by_output)
+        controls = tuple((p - PWM_NEUTRAL) / PWM_HALF_RANGE for p in pwm)
+        return InspectionOutput(pwm, controls, mix.forces, demand, mix.torque,  # type: ignore[arg-type]
+                                mix.saturated or self.controller.saturated,
+                                mix.fault or out.fault)
