@@ -125,7 +125,7 @@ def control_from_pwm(pwm: int) -> float:
 
 def pwm_from_control(control: float) -> int:
     """What the autopilot writes for a validated control value: round(1500 + 500 c)."""
-    return int(math.floor(PWM_NEUTRAL + PWM_HALF_RANGE * control + 0.5))
+    return math.floor(PWM_NEUTRAL + PWM_HALF_RANGE * control + 0.5)
 
 
 # --- actuator stream ------------------------------------------------------------------------

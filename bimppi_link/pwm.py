@@ -76,6 +76,6 @@ class ThrustCurve:
         for force in forces:
             if not math.isfinite(force):
                 return PwmOutput(NEUTRAL_OUTPUT, True)
-            value = int(math.floor(PWM_NEUTRAL + self.pwm_offset(force) + 0.5))
+            value = math.floor(PWM_NEUTRAL + self.pwm_offset(force) + 0.5)
             out.append(lo if value < lo else hi if value > hi else value)
         return PwmOutput(tuple(out), False)  # type: ignore[arg-type]
