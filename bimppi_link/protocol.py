@@ -190,3 +190,25 @@ PLAN_NAMES = {
     PlanKind.TOP_TO_BOTTOM: "top-bottom",
     PlanKind.BOTTOM_TO_TOP: "bottom-top",
 }
+
+
+# --- RC collective in INSPECT -----------------------------------------------------------------
+# The contract says HOLD applies "the RC collective thrust, pushing toward the pipe" but not
+# how the stick maps to it. Our choice, shared by firmware, SITL and companion: the throttle
+# stick fraction t = (RC3 - 1000) / 1000, clamped to [0, 1], gives the same PWM on every
+# motor, 1500 - 500 t (reverse side = toward the pipe when the landing gear is on it).
+RC_PWM_MIN = 1000
+RC_PWM_MAX = 2000
+
+
+def throttle_fraction(rc_throttle_pwm: float) -> float:
+    """Stick position in [0, 1]; anything non-finite counts as stick down."""
+    if not math.isfinite(rc_throttle_pwm):
+        return 0.0
+    t = (rc_throttle_pwm - RC_PWM_MIN) / (RC_PWM_MAX - RC_PWM_MIN)
+    return min(max(t, 0.0), 1.0)
+
+
+def hold_pwm(rc_throttle_pwm: float) -> int:
+    """The PWM every motor gets in HOLD for this RC throttle."""
+    return PWM_NEUTRAL - math.floor(PWM_HALF_RANGE * throttle_fraction(rc_throttle_pwm) + 0.5)
