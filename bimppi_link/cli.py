@@ -1,0 +1,55 @@
+"""`bimppi`: the one entry point. It wires shells to cores and does nothing else.
+
+Each subcommand lives in its own module exposing ``register(subparsers)``, which adds its
+parser and sets ``func`` (a callable taking the parsed arguments and returning an exit code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from .schema import ConfigError
+
+# (subcommand, module): modules are imported only to register their parsers.
+SUBCOMMANDS = (
+    ("sim", "bimppi_link.sim.cli"),
+    ("sitl", "sitl.cli"),  # the simulated vehicle: a separate process, never imported by link
+    ("link", "bimppi_link.link.cli"),
+    ("demo", "bimppi_link.demo"),
+    ("gcs", "bimppi_link.gcs.cli"),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bimppi", description="BiMPPI companion, SITL vehicle and ground station")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for _name, module_name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            continue  # not built yet in this checkout
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"bimppi: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
