@@ -11,7 +11,17 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from .protocol import CONTRACT_VERSION
 from .schema import ConfigError
+
+
+def _package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("bimppi-link")
+    except PackageNotFoundError:
+        return "unknown"
 
 # (subcommand, module): modules are imported only to register their parsers.
 SUBCOMMANDS = (
@@ -26,6 +36,9 @@ SUBCOMMANDS = (
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bimppi", description="BiMPPI companion, SITL vehicle and ground station")
+    parser.add_argument("--version", action="version",
+                        version=f"bimppi-link {_package_version()} "
+                                f"(MAVLink contract v{CONTRACT_VERSION})")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for _name, module_name in SUBCOMMANDS:

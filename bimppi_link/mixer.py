@@ -14,14 +14,13 @@ on 4-vectors is larger than the arithmetic.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from .protocol import FORCE_RANGE_UNITS, Regime
 from .vehicle import Allocation
 
 
-@dataclass(frozen=True, slots=True)
-class MixResult:
+class MixResult(NamedTuple):  # built every sample: a tuple is the cheapest record
     forces: tuple[float, float, float, float]  # N, paper motor order
     torque: float  # N m: the roll torque actually produced
     saturated: bool  # the demand did not fit and was reduced
@@ -41,6 +40,9 @@ class Mixer:
         self._pitch_col = tuple(float(v) for v in inv[:, 2])
         self._yaw_col = tuple(float(v) for v in inv[:, 3])
         self._roll_row = tuple(float(v) for v in allocation.matrix[1])
+        self._max_push = max_motor_force / max(abs(c) for c in self._thrust_col)
+        # The push changes rarely (ramps, RC), the torque every sample: remember the last one.
+        self._limits_for: tuple[float, tuple[float, float]] = (math.nan, (0.0, 0.0))
 
     def force_range(self, regime: Regime) -> tuple[float, float]:
         lo, hi = FORCE_RANGE_UNITS[regime]
@@ -49,6 +51,11 @@ class Mixer:
     # --- inspection -------------------------------------------------------------------------
     def roll_torque_limits(self, push: float) -> tuple[float, float]:
         """(lowest, highest) roll torque that fits beside a push of `push` N toward the pipe."""
+        requested = push
+        cached_push, cached = self._limits_for
+        if push == cached_push:
+            return cached
+        push = min(max(push, 0.0), self._max_push)  # what mix_inspect will actually apply
         lo_t, hi_t = -math.inf, math.inf
         fmax = self.fmax
         for tc, rc in zip(self._thrust_col, self._roll_col, strict=True):
@@ -59,11 +66,12 @@ class Mixer:
             elif rc < 0.0:
                 hi_t = min(hi_t, (-fmax - base) / rc)
                 lo_t = max(lo_t, (fmax - base) / rc)
+        self._limits_for = (requested, (lo_t, hi_t))
         return lo_t, hi_t
 
     def max_push(self) -> float:
         """The largest push toward the pipe the motors can give with no torque."""
-        return self.fmax / max(abs(c) for c in self._thrust_col)
+        return self._max_push
 
     def mix_inspect(self, push: float, roll_torque: float) -> MixResult:
         """Forces for a push of `push` N toward the pipe and the roll torque `roll_torque`.
@@ -74,12 +82,12 @@ class Mixer:
         if not (math.isfinite(push) and math.isfinite(roll_torque)):
             return MixResult(ZERO_FORCES, 0.0, True, fault=True)
         saturated = False
-        cap = self.max_push()
-        if push > cap:
-            push, saturated = cap, True
-        push = max(push, 0.0)
+        if push > self._max_push:
+            push, saturated = self._max_push, True
+        elif push < 0.0:
+            push = 0.0
         lo_t, hi_t = self.roll_torque_limits(push)
-        torque = min(max(roll_torque, lo_t), hi_t)
+        torque = lo_t if roll_torque < lo_t else hi_t if roll_torque > hi_t else roll_torque
         saturated = saturated or torque != roll_torque
         tc, rc = self._thrust_col, self._roll_col
         forces = (-push * tc[0] + torque * rc[0], -push * tc[1] + torque * rc[1],

@@ -9,7 +9,7 @@ sockets around it differ. No I/O, no allocation beyond a few tuples per sample.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from .config import Config
 from .control import RollController, make_controller
@@ -46,8 +46,7 @@ class Unwrapper:
         return self.angle
 
 
-@dataclass(frozen=True, slots=True)
-class InspectionOutput:
+class InspectionOutput(NamedTuple):  # built every sample: a tuple is the cheapest record
     pwm: tuple[int, int, int, int]  # output-channel order (SERVO1..4)
     controls: tuple[float, float, float, float]  # (pwm - 1500) / 500, output order
     forces: tuple[float, float, float, float]  # N, paper motor order, as commanded
@@ -55,6 +54,10 @@ class InspectionOutput:
     torque: float  # N m, what the mixer kept
     saturated: bool
     fault: bool  # non-finite input somewhere: neutral output
+
+
+FAULT_OUTPUT = InspectionOutput(NEUTRAL_OUTPUT, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0),
+                                0.0, 0.0, True, True)
 
 
 class InspectionPipeline:
@@ -74,20 +77,23 @@ class InspectionPipeline:
     def step(self, phi: float, phi_dot: float, phi_ref: float, phi_ref_dot: float, dt: float,
              push: float) -> InspectionOutput:
         """One sample. Never raises on bad numbers: a non-finite input gives neutral output."""
-        if not all(map(math.isfinite, (phi, phi_dot, phi_ref, phi_ref_dot, dt, push))) \
-                or dt <= 0.0:
-            return InspectionOutput(NEUTRAL_OUTPUT, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0),
-                                    0.0, 0.0, True, True)
-        lo_t, hi_t = self.mixer.roll_torque_limits(min(max(push, 0.0), self.mixer.max_push()))
-        limit = min(-lo_t, hi_t)
+        isfinite = math.isfinite
+        if not (isfinite(phi) and isfinite(phi_dot) and isfinite(phi_ref)
+                and isfinite(phi_ref_dot) and isfinite(dt) and isfinite(push)) or dt <= 0.0:
+            return FAULT_OUTPUT
+        mixer = self.mixer
+        lo_t, hi_t = mixer.roll_torque_limits(push)
+        limit = hi_t if hi_t < -lo_t else -lo_t
         demand = self.controller.step(phi, phi_dot, phi_ref, phi_ref_dot, dt, limit)
-        mix = self.mixer.mix_inspect(push, demand)
-        out = self.curve.pwm_for_forces(mix.forces, Regime.I)
-        pwm_by_output = [PWM_NEUTRAL] * 4
-        for motor, output in enumerate(self._outputs):
-            pwm_by_output[output] = out.pwm[motor]
-        pwm = tuple(pwm_by_output)
-        controls = tuple((p - PWM_NEUTRAL) / PWM_HALF_RANGE for p in pwm)
+        mix = mixer.mix_inspect(push, demand)
+        motor_pwm = self.curve.pwm_for_forces(mix.forces, Regime.I)
+        o, m = self._outputs, motor_pwm.pwm
+        by_output = [0, 0, 0, 0]
+        by_output[o[0]], by_output[o[1]], by_output[o[2]], by_output[o[3]] = m
+        pwm = (by_output[0], by_output[1], by_output[2], by_output[3])
+        scale = 1.0 / PWM_HALF_RANGE
+        controls = ((pwm[0] - PWM_NEUTRAL) * scale, (pwm[1] - PWM_NEUTRAL) * scale,
+                    (pwm[2] - PWM_NEUTRAL) * scale, (pwm[3] - PWM_NEUTRAL) * scale)
         return InspectionOutput(pwm, controls, mix.forces, demand, mix.torque,  # type: ignore[arg-type]
                                 mix.saturated or self.controller.saturated,
-                                mix.fault or out.fault)
+                                mix.fault or motor_pwm.fault)

@@ -13,13 +13,12 @@ an exception, because an exception in the output path would stop the stream.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from .protocol import PWM_HALF_RANGE, PWM_NEUTRAL, PWM_RANGE, Regime
 
 
-@dataclass(frozen=True, slots=True)
-class PwmOutput:
+class PwmOutput(NamedTuple):  # built every sample: a tuple is the cheapest record
     pwm: tuple[int, int, int, int]
     fault: bool  # a non-finite input was replaced by neutral output
 
@@ -55,8 +54,15 @@ class ThrustCurve:
         fraction = abs(force) / self.max_force
         if fraction <= 0.0:
             return 0.0
-        fraction = min(fraction, 1.0)
-        offset = self.deadband + self._span * self.throttle_for_fraction(fraction)
+        if fraction > 1.0:
+            fraction = 1.0
+        e = self.expo
+        if e <= 1e-9:
+            t = fraction
+        else:  # throttle_for_fraction, inlined: this runs four times per sample
+            a = 1.0 - e
+            t = (-a + math.sqrt(a * a + 4.0 * e * fraction)) / (2.0 * e)
+        offset = self.deadband + self._span * t
         return offset if force > 0.0 else -offset
 
     def force_for_pwm(self, pwm: float) -> float:
@@ -73,9 +79,10 @@ class ThrustCurve:
         """Integer PWM per motor, always inside the regime's range."""
         lo, hi = PWM_RANGE[regime]
         out: list[int] = []
+        isfinite, floor, offset = math.isfinite, math.floor, self.pwm_offset
         for force in forces:
-            if not math.isfinite(force):
+            if not isfinite(force):
                 return PwmOutput(NEUTRAL_OUTPUT, True)
-            value = math.floor(PWM_NEUTRAL + self.pwm_offset(force) + 0.5)
+            value = floor(PWM_NEUTRAL + offset(force) + 0.5)
             out.append(lo if value < lo else hi if value > hi else value)
         return PwmOutput(tuple(out), False)  # type: ignore[arg-type]

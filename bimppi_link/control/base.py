@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from ..plant import PipeRotation
 
 
-@dataclass(frozen=True)
-class Gains:
+class Gains(NamedTuple):  # a tuple: built once per sample, so it must be cheap
     kp: float  # N m / rad
     kd: float  # N m s / rad
     ki: float  # N m / (rad s)
@@ -81,12 +80,12 @@ class RollController(ABC):
         only moves in the direction that brings it back inside the limit.
         """
         e, e_dot = phi - phi_ref, phi_dot - phi_ref_dot
-        g = self.gains(phi, phi_dot)
-        ff = self.feedforward(phi, phi_ref_ddot)
+        kp, kd, ki = self.gains(phi, phi_dot)
+        ff = self.feedforward(phi, phi_ref_ddot) if self.gravity_feedforward else 0.0
         z = self.integral
-        if self.has_integrator and g.ki > 0.0:
-            z = self._clip_integral(z + e * dt, g.ki)
-        raw = ff - g.kp * e - g.kd * e_dot - g.ki * z
+        if self.has_integrator and ki > 0.0:
+            z = self._clip_integral(z + e * dt, ki)
+        raw = ff - kp * e - kd * e_dot - ki * z
         torque = min(max(raw, -torque_limit), torque_limit)
         self.saturated = torque != raw
         if self.has_integrator:

@@ -41,6 +41,15 @@ def exact_riccati(f: float, g: float, q11: float, q22: float, r: float) -> np.nd
     return np.array([[k11, k12], [k12, k22]])
 
 
+def sdc_seen_by_feedback(controller: RollController, phi: float) -> float:
+    """f(x) of the plant the feedback acts on: with gravity feed-forward the model's gravity
+    is already cancelled, so the Riccati equation is solved for the residual double
+    integrator (f = 0) rather than stiffening against a torque that is no longer there."""
+    if controller.gravity_feedforward:
+        return 0.0
+    return controller.plant.sdc_coefficient(phi)
+
+
 class SdreController(RollController):
     """Conventional SDRE with the exact gains (eq. 29 with the errata-5 SDC form)."""
 
@@ -54,7 +63,7 @@ class SdreController(RollController):
 
     def pd_gains(self, phi: float) -> tuple[float, float]:
         g = self.plant.input_gain
-        k12, k22 = exact_k12_k22(self.plant.sdc_coefficient(phi), g, self.q11, self.q22, self.r)
+        k12, k22 = exact_k12_k22(sdc_seen_by_feedback(self, phi), g, self.q11, self.q22, self.r)
         return g * k12 / self.r, g * k22 / self.r
 
     def gains(self, phi: float, phi_dot: float) -> Gains:
@@ -97,7 +106,7 @@ class ServoSdreController(RollController):
 
     def riccati(self, phi: float) -> np.ndarray:
         a = self._a.copy()
-        a[2, 1] = self.plant.sdc_coefficient(phi)
+        a[2, 1] = sdc_seen_by_feedback(self, phi)
         return solve_continuous_are(a, self._b, self.q, self.r)
 
     def gains(self, phi: float, phi_dot: float) -> Gains:

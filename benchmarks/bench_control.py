@@ -1,0 +1,93 @@
+"""Cost per sample of each controller, of mixer + PWM map, and of the whole inspection path.
+
+Prints median and p99 per call (timer overhead, measured in the same run, subtracted) and
+ratios: servo-SDRE / exact integral SDRE, and each figure against the 10 us target for
+integral SDRE + mixer + PWM. Figures only, never asserts: shared machines are noisy.
+
+    python benchmarks/bench_control.py [--samples N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+from bimppi_link import config
+from bimppi_link.control import make_controller
+from bimppi_link.pipeline import InspectionPipeline
+from bimppi_link.protocol import Regime
+
+TARGET_US = 10.0
+
+
+def per_call_ns(fn: Callable[[int], object], samples: int, overhead_ns: float) -> list[float]:
+    """Time each call on its own; returns ns per call with the timer's cost removed."""
+    clock = time.perf_counter_ns
+    out = []
+    for i in range(samples):
+        t0 = clock()
+        fn(i)
+        out.append(clock() - t0 - overhead_ns)
+    return out
+
+
+def timer_overhead_ns(samples: int) -> float:
+    clock = time.perf_counter_ns
+    costs = []
+    for _ in range(samples):
+        t0 = clock()
+        costs.append(clock() - t0)
+    return statistics.median(costs)
+
+
+def summary(ns: list[float]) -> tuple[float, float]:
+    ordered = sorted(ns)
+    return statistics.median(ordered) / 1e3, ordered[int(0.99 * (len(ordered) - 1))] / 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=20000)
+    args = parser.parse_args()
+    n = args.samples
+    cfg = config.load()
+    pipe = InspectionPipeline(cfg)
+    push = pipe.contact_push
+    limit = min(-v for v in pipe.mixer.roll_torque_limits(push)[:1])
+    # A realistic sample stream: a slow turn with small errors, dt = 5 ms.
+    phis = [0.001 * i + 0.02 * math.sin(0.01 * i) for i in range(n)]
+
+    overhead = timer_overhead_ns(n)
+    rows: dict[str, tuple[float, float]] = {}
+    for kind in ("sdre", "integral_sdre", "servo_sdre", "pid"):
+        ctl = make_controller(cfg.controller, pipe.plant, kind)
+        count = n if kind != "servo_sdre" else max(n // 10, 200)
+        rows[f"controller {kind}"] = summary(per_call_ns(
+            lambda i, c=ctl: c.step(phis[i], 0.1, phis[i] - 0.01, 0.1, 0.005, limit),
+            count, overhead))
+    mixer, curve = pipe.mixer, pipe.curve
+    rows["mixer + PWM map"] = summary(per_call_ns(
+        lambda i: curve.pwm_for_forces(mixer.mix_inspect(push, 0.5 * math.sin(phis[i])).forces,
+                                       Regime.I), n, overhead))
+    rows["integral SDRE + mixer + PWM (pipeline)"] = summary(per_call_ns(
+        lambda i: pipe.step(phis[i], 0.1, phis[i] - 0.01, 0.1, 0.005, push), n, overhead))
+
+    print(f"python {platform.python_version()} on {platform.machine()}, {n} samples, "
+          f"timer overhead {overhead:.0f} ns (subtracted)")
+    print(f"{'':42} {'median us':>10} {'p99 us':>10}")
+    for name, (med, p99) in rows.items():
+        print(f"{name:42} {med:10.2f} {p99:10.2f}")
+    servo = rows["controller servo_sdre"][0]
+    exact = rows["controller integral_sdre"][0]
+    path = rows["integral SDRE + mixer + PWM (pipeline)"][0]
+    print(f"ratio servo-SDRE / exact integral SDRE (median): {servo / exact:.1f}x")
+    print(f"pipeline median vs {TARGET_US:.0f} us target: {path / TARGET_US:.2f} of the budget "
+          f"({'within' if path <= TARGET_US else 'OVER'} target)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,161 @@
+"""`bimppi sim regulate|track|tune`: the paper's simulations, offline."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+
+from .. import config as config_mod
+from .engine import SimOptions
+from .plots import PlotUnavailableError, plot_regulation, plot_tracking
+from .scenarios import (
+    REGULATE_CONTROLLERS,
+    REGULATE_DEFAULTS,
+    TRACK_CONTROLLERS,
+    TRACK_DEFAULTS,
+    TRACK_RATE_DEG_S,
+    TRACK_SETTLE_S,
+    regulate,
+    track,
+)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def _nonzero_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value == 0.0:
+        raise argparse.ArgumentTypeError(f"must be a non-zero number, got {text!r}")
+    return value
+
+
+def _common(p: argparse.ArgumentParser, default_dt: float) -> None:
+    p.add_argument("--config", help="vehicle/controller YAML (default: the paper's vehicle)")
+    p.add_argument("--dt", type=_positive_float, default=default_dt,
+                   help=f"fixed step, s (default {default_dt})")
+    p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
+    p.add_argument("--motor-lag", type=float, default=0.0, metavar="S",
+                   help="first-order motor time constant, s (default 0: ideal, as the paper)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE.png", help="write the figure here")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    sim = sub.add_parser("sim", help="offline simulations of the paper (no MAVLink)")
+    ssub = sim.add_subparsers(dest="sim_command", metavar="SCENARIO")
+    ssub.required = True
+
+    reg = ssub.add_parser("regulate", help="section 4.3 / Fig. 5: regulation from 0.3 rad")
+    _common(reg, REGULATE_DEFAULTS.dt)
+    reg.set_defaults(func=run_regulate)
+
+    trk = ssub.add_parser("track", help="experiment 6.1 / Fig. 10: phi_ref = a t, full turn")
+    _common(trk, TRACK_DEFAULTS.dt)
+    trk.add_argument("--rate-deg-s", type=_nonzero_float, default=TRACK_RATE_DEG_S,
+                     help=f"reference rate a, deg/s (default {TRACK_RATE_DEG_S})")
+    trk.add_argument("--duration", type=_positive_float,
+                     help="s (default: one full turn at the rate)")
+    trk.add_argument("--settle", type=float, default=TRACK_SETTLE_S, metavar="S",
+                     help="hold at the start angle this long before the turn, s (default "
+                          f"{TRACK_SETTLE_S}; 0: start the turn with an empty integrator)")
+    trk.add_argument("--controllers", default=",".join(TRACK_CONTROLLERS),
+                     help="comma-separated subset of " + ",".join(TRACK_CONTROLLERS))
+    trk.set_defaults(func=run_track)
+
+    tune = ssub.add_parser("tune", help="reproduce configs/tuned.yaml (docs/tuning.md)")
+    tune.add_argument("--config", help="starting configuration (default: the paper's)")
+    tune.add_argument("--controller", choices=("integral_sdre", "pid"),
+                      default="integral_sdre")
+    tune.add_argument("--json", action="store_true")
+    tune.set_defaults(func=run_tune)
+
+
+def _options(args: argparse.Namespace, base: SimOptions) -> SimOptions:
+    if not (math.isfinite(args.motor_lag) and args.motor_lag >= 0):
+        raise SystemExit(f"bimppi sim: --motor-lag must be >= 0, got {args.motor_lag}")
+    return replace(base, dt=args.dt, seed=args.seed, motor_lag_s=args.motor_lag)
+
+
+def _emit(report: dict, as_json: bool, table_keys: tuple[str, ...]) -> None:
+    if as_json:
+        json.dump(report, sys.stdout)
+        sys.stdout.write("\n")
+        return
+    print(f"{report['scenario']}: dt = {report['dt']} s, seed = {report['seed']}")
+    width = max(len(k) for k in report["controllers"])
+    print(" " * (width + 2) + "  ".join(f"{k:>22}" for k in table_keys))
+    for name, m in report["controllers"].items():
+        cells = []
+        for k in table_keys:
+            v = m[k]
+            cells.append(f"{'never':>22}" if v is None else f"{v:>22.4f}")
+        print(f"{name:<{width}}  " + "  ".join(cells))
+
+
+def _plot(fn, runs, path: str | None, title: str) -> None:
+    if not path:
+        return
+    try:
+        out = fn(runs, path, title)
+    except PlotUnavailableError as exc:
+        print(f"bimppi sim: {exc}", file=sys.stderr)
+        raise SystemExit(3) from None
+    print(f"figure: {out}", file=sys.stderr)
+
+
+def run_regulate(args: argparse.Namespace) -> int:
+    cfg = config_mod.load(args.config)
+    report, runs = regulate(cfg, _options(args, REGULATE_DEFAULTS), REGULATE_CONTROLLERS)
+    _emit(report, args.json, ("steady_state_error_rad", "overshoot_pct", "settling_time_s",
+                              "max_abs_torque_nm", "torque_energy"))
+    _plot(plot_regulation, runs, args.plot,
+          f"Regulation, x(0) = [0.3, 0], dt = {args.dt} s, seed {args.seed}")
+    return 0
+
+
+def run_track(args: argparse.Namespace) -> int:
+    cfg = config_mod.load(args.config)
+    names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
+    unknown = [n for n in names if n not in TRACK_CONTROLLERS]
+    if unknown or not names:
+        print(f"bimppi sim track: --controllers: unknown {unknown or names}; choose from "
+              f"{', '.join(TRACK_CONTROLLERS)}", file=sys.stderr)
+        return 2
+    try:
+        report, runs = track(cfg, args.rate_deg_s, args.duration,
+                             _options(args, TRACK_DEFAULTS), names, args.settle)
+    except ValueError as exc:
+        print(f"bimppi sim track: {exc}", file=sys.stderr)
+        return 2
+    _emit(report, args.json, ("max_abs_error_deg", "mean_error_deg", "rms_error_deg",
+                              "max_abs_torque_nm", "torque_energy", "saturated_fraction"))
+    _plot(plot_tracking, runs, args.plot,
+          f"Tracking a = {args.rate_deg_s} deg/s, dt = {args.dt} s, seed {args.seed}")
+    return 0
+
+
+def run_tune(args: argparse.Namespace) -> int:
+    from .tune import tune
+
+    cfg = config_mod.load(args.config)
+    result = tune(cfg, args.controller)
+    if args.json:
+        json.dump(result, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(result["yaml"])
+    return 0
