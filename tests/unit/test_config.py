@@ -162,3 +162,11 @@ def test_shipped_tuned_config_loads() -> None:
     root = Path(__file__).resolve().parents[2]
     cfg = config.load(root / "configs" / "tuned.yaml")
     assert cfg.controller.kind == "integral_sdre"
+
+
+def test_configuration_doc_matches_the_schema() -> None:
+    from bimppi_link.config_doc import render
+
+    root = Path(__file__).resolve().parents[2]
+    assert (root / "docs" / "configuration.md").read_text() == render(), \
+        "regenerate with: python -m bimppi_link.config_doc > docs/configuration.md"
