@@ -1,0 +1,391 @@
+"""The emulated patched ArduCopter: modes, arming, RC, the N/R flight controllers, the
+INSPECT stream -> PWM path and HOLD. Pure: the MAVLink shell calls it with simulated time
+and forwards what it reports (`texts`, `mode_changed`).
+
+Mode behaviour (contract "Operating modes"):
+- N (STABILIZE, ALT_HOLD, GUIDED, LOITER, LAND): cascaded PID, roll equilibrium 0, motor
+  forces 0..+fmax -> PWM 1500..2000;
+- REVERSE (50): stabilize with roll target pilot roll + 180 deg, no angle boost, forces
+  -fmax..0 -> PWM 1000..1500;
+- INSPECT (51): PWM_i = round(1500 + 500 controls[i]) from the companion's stream on outputs
+  1..4; stream lost -> HOLD: hold_pwm(RC3) on every motor.
+Disarmed, every output is 1500.
+"""
+
+from __future__ import annotations
+
+import math
+
+from bimppi_link.mixer import Mixer
+from bimppi_link.protocol import (
+    ENTRY_FRAMES,
+    ENTRY_WINDOW_MS,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_FAILED,
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+    PWM_NEUTRAL,
+    RC_CHANNEL_PITCH,
+    RC_CHANNEL_ROLL,
+    RC_CHANNEL_THROTTLE,
+    RC_CHANNEL_YAW,
+    CopterMode,
+    EchoState,
+    Regime,
+    hold_pwm,
+    regime_of_mode,
+    throttle_fraction,
+)
+from bimppi_link.pwm import ThrustCurve
+from bimppi_link.vehicle import Allocation
+
+from .config import Resolved
+from .control import AttitudeController, PositionController, attitude_from_force
+from .estimator import Estimate
+from .physics import quat_from_euler_flu
+from .stream import ActuatorStream
+
+NEUTRAL4 = (PWM_NEUTRAL,) * 4
+RC_COUNT = 18
+FORCE_DISARM_MAGIC = 21196
+MODE_NAMES = {int(m): m.name for m in CopterMode}
+LAND_DETECT_S = 1.0
+
+
+def mode_name(mode: int) -> str:
+    return MODE_NAMES.get(mode, str(mode))
+
+
+def _stick(pwm: int) -> float:
+    """RC roll/pitch/yaw stick in [-1, 1] with a small deadzone."""
+    v = (pwm - 1500) / 500.0
+    if abs(v) < 0.02:
+        return 0.0
+    return max(-1.0, min(1.0, v))
+
+
+class Autopilot:
+    def __init__(self, res: Resolved) -> None:
+        self.res = res
+        ap = res.sim.autopilot
+        self.cfg = ap
+        v = res.airframe.vehicle
+        self.sysid = ap.sysid
+        self.m = v.mass_kg
+        self.g = v.gravity_m_s2
+        # What the autopilot believes about its motors (its parameters), not the sim's truth.
+        self.fmax = v.max_motor_force_n
+        self.alloc = Allocation.from_vehicle(v)
+        self.mixer = Mixer(self.alloc, self.fmax)
+        self.curve = ThrustCurve(self.fmax, res.airframe.pwm.deadband_us,
+                                 res.airframe.pwm.thrust_expo)
+        self._out_of_motor = self.alloc.output_of_motor
+        self.hover = res.hover_throttle
+        self.angle_max = math.radians(ap.angle_max_deg)
+        self.att = AttitudeController(ap.gains, v.inertia_kg_m2)
+        self.pos = PositionController(ap.gains, self.m, self.g, ap.max_speed_m_s,
+                                      ap.max_climb_m_s, self.angle_max)
+        self.stream = ActuatorStream(ap.sysid, ap.insp_tmo_ms, ap.stream_reset_s)
+        self.mode = int(CopterMode.STABILIZE)
+        self.armed = False
+        self.rc = [1500] * RC_COUNT
+        self.rc[RC_CHANNEL_THROTTLE - 1] = 1000
+        self.rc[4] = 1000  # mode switch channel, informative only
+        self._override: list[int] | None = None
+        self._override_us = 0
+        self.outputs: tuple[int, int, int, int] = NEUTRAL4
+        self.texts: list[tuple[int, str]] = []
+        self.mode_changed = False
+        self.land_complete = True
+        self._land_timer = 0.0
+        self.yaw_target = 0.0
+        self.target: tuple[float, float, float] | None = None  # GUIDED/LOITER/LAND (NWU)
+        self.alt_target = 0.0
+        self.guided_yaw: float | None = None
+        self.collective = 0.0  # N, signed along body z, last commanded
+        self._last_est: Estimate | None = None
+        self.t_us = 0
+        self.tick_dt = 1.0 / ap.loop_rate_hz
+
+    # --- inputs -------------------------------------------------------------------------
+    def text(self, severity: int, text: str) -> None:
+        self.texts.append((severity, text[:50]))
+
+    def drain_texts(self) -> list[tuple[int, str]]:
+        out, self.texts = self.texts, []
+        return out
+
+    def set_rc(self, channels: dict[int, int]) -> None:
+        """The pilot's sticks: {channel (1-based): pwm}."""
+        for ch, value in channels.items():
+            if 1 <= ch <= RC_COUNT:
+                self.rc[ch - 1] = int(value)
+
+    def rc_override(self, t_us: int, values: list[int]) -> None:
+        """RC_CHANNELS_OVERRIDE: 0 releases a channel, 65535 (or 0 for 9..18) ignores it."""
+        current = self._override or [0] * RC_COUNT
+        for i, v in enumerate(values[:RC_COUNT]):
+            if v == 65535:
+                continue
+            current[i] = v if 800 <= v <= 2200 else 0
+        self._override = current
+        self._override_us = t_us
+
+    def channels(self) -> list[int]:
+        rc = list(self.rc)
+        if self._override is not None:
+            if self.t_us - self._override_us > self.cfg.rc_override_timeout_s * 1e6:
+                self._override = None
+            else:
+                for i, v in enumerate(self._override):
+                    if v:
+                        rc[i] = v
+        return rc
+
+    def on_frame(self, t_us: int, target_system: int, target_component: int, group: int,
+                 time_usec: float, controls: list[float]) -> None:
+        self.stream.offer(t_us, target_system, target_component, group, time_usec, controls)
+
+    # --- commands -----------------------------------------------------------------------
+    def set_mode(self, mode: int, t_us: int, pilot: bool = False) -> tuple[int, str | None]:
+        """Change mode; returns (MAV_RESULT, reason for a refusal)."""
+        try:
+            wanted = CopterMode(int(mode))
+        except ValueError:
+            reason = f"Mode change to {mode} failed: not available"
+            self.text(MAV_SEVERITY_WARNING, reason)
+            return MAV_RESULT_FAILED, reason
+        if wanted == CopterMode.INSPECT:
+            if self.mode == CopterMode.INSPECT:
+                return MAV_RESULT_ACCEPTED, None  # re-request: no-op (HOLD is not reset)
+            n = self.stream.frames_in_window(t_us)
+            if n < ENTRY_FRAMES:
+                reason = (f"INSPECT refused: {n}/{ENTRY_FRAMES} actuator frames in "
+                          f"{ENTRY_WINDOW_MS} ms")
+                self.text(MAV_SEVERITY_WARNING, reason)
+                return MAV_RESULT_FAILED, reason
+        if wanted == self.mode:
+            return MAV_RESULT_ACCEPTED, None
+        self._enter(int(wanted))
+        del pilot
+        return MAV_RESULT_ACCEPTED, None
+
+    def _enter(self, mode: int) -> None:
+        previous = self.mode
+        if previous == CopterMode.INSPECT:
+            self.stream.leave()
+        self.mode = mode
+        self.mode_changed = True
+        self.att.reset()
+        self.pos.reset()
+        est = self._last_est
+        if est is not None:
+            self.yaw_target = _yaw_flu(est)
+            self.alt_target = est.position[2]
+            if mode in (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.LAND):
+                self.target = est.position
+                self.guided_yaw = None
+        if mode == CopterMode.INSPECT:
+            self.stream.enter()
+            self.text(MAV_SEVERITY_INFO, "INSP: active")
+
+    def arm(self, arm: bool, t_us: int, force: bool = False) -> tuple[int, str | None]:
+        del t_us
+        if arm:
+            if self.armed:
+                return MAV_RESULT_ACCEPTED, None
+            reason = None
+            if self.mode in (CopterMode.LAND, CopterMode.INSPECT):
+                reason = f"Arm: Mode not armable ({mode_name(self.mode)})"
+            elif self.mode in (CopterMode.STABILIZE, CopterMode.REVERSE, CopterMode.ALT_HOLD) \
+                    and throttle_fraction(self.channels()[RC_CHANNEL_THROTTLE - 1]) > 0.1:
+                reason = "Arm: Throttle too high"
+            if reason is not None and not force:
+                self.text(MAV_SEVERITY_CRITICAL, reason)
+                return MAV_RESULT_FAILED, reason
+            self.armed = True
+            self.land_complete = True
+            self.att.reset()
+            self.pos.reset()
+            if self._last_est is not None:
+                self.yaw_target = _yaw_flu(self._last_est)
+                self.alt_target = self._last_est.position[2]
+                if self.target is None or self.mode in (CopterMode.GUIDED, CopterMode.LOITER):
+                    self.target = self._last_est.position
+            self.mode_changed = True  # armed flag: heartbeat at once
+            self.text(MAV_SEVERITY_INFO, "Arming motors")
+            return MAV_RESULT_ACCEPTED, None
+        if not self.armed:
+            return MAV_RESULT_ACCEPTED, None
+        idle = self.outputs == NEUTRAL4
+        if not (force or self.land_complete or idle or self.mode == CopterMode.INSPECT):
+            reason = "Disarm: not landed (use force)"
+            self.text(MAV_SEVERITY_CRITICAL, reason)
+            return MAV_RESULT_FAILED, reason
+        self._disarm("Disarming motors")
+        return MAV_RESULT_ACCEPTED, None
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self.mode_changed = True
+        self.text(MAV_SEVERITY_INFO, why)
+        if self.mode == CopterMode.INSPECT:
+            # HOLD ends on disarm: the vehicle leaves INSPECT for STABILIZE.
+            self._enter(int(CopterMode.STABILIZE))
+            self.text(MAV_SEVERITY_INFO, "INSP: disarmed, mode STABILIZE")
+
+    def set_guided_target(self, position: tuple[float, float, float],
+                          yaw: float | None = None) -> None:
+        """GUIDED position target, world NWU (x along the pipe, z up); yaw FLU sense."""
+        self.target = position
+        self.guided_yaw = yaw
+
+    # --- the main loop ------------------------------------------------------------------
+    def tick(self, t_us: int, est: Estimate) -> tuple[int, int, int, int]:
+        """One autopilot loop at time t_us with the EKF estimate `est`; returns SERVO1..4."""
+        self.t_us = t_us
+        self._last_est = est
+        rc = self.channels()
+        if self.mode == CopterMode.INSPECT:
+            msg = self.stream.update(t_us)
+            if msg is not None:
+                self.text(MAV_SEVERITY_WARNING if "lost" in msg else MAV_SEVERITY_INFO, msg)
+        report = self.stream.rejection_report(t_us)
+        if report is not None:
+            self.text(MAV_SEVERITY_WARNING, report)
+        if not self.armed:
+            self.collective = 0.0
+            self.land_complete = True
+            self.outputs = NEUTRAL4
+            return NEUTRAL4
+        mode = self.mode
+        if mode == CopterMode.INSPECT:
+            if self.stream.state == EchoState.HOLD:
+                p = hold_pwm(rc[RC_CHANNEL_THROTTLE - 1])
+                out: tuple[int, int, int, int] = (p, p, p, p)
+            else:
+                out = self.stream.active_pwm()
+            self.land_complete = True
+            self.outputs = out
+            return out
+        out = self._fly(mode, rc, est)
+        self.outputs = out
+        self._land_detect(est, mode)
+        return out
+
+    def _land_detect(self, est: Estimate, mode: int) -> None:
+        dt = self.tick_dt
+        low = abs(self.collective) < 0.6 * self.m * self.g
+        still = abs(est.velocity[2]) < 0.3 and max(abs(r) for r in est.rates) < 0.5
+        if low and still:
+            self._land_timer += dt
+            if self._land_timer >= LAND_DETECT_S and not self.land_complete:
+                self.land_complete = True
+                if mode == CopterMode.LAND:
+                    self._disarm("Land complete, disarming")
+        else:
+            self._land_timer = 0.0
+            if abs(self.collective) > 0.9 * self.m * self.g:
+                self.land_complete = False
+
+    def _pilot_throttle(self, rc3: int) -> float:
+        """ArduPilot's stick -> throttle curve: mid stick = hover throttle."""
+        t = throttle_fraction(rc3)
+        expo = min(max(-(self.hover - 0.5) / 0.375, -0.5), 1.0)
+        return t * (1.0 - expo) + expo * t * t * t
+
+    def _fly(self, mode: int, rc: list[int], est: Estimate) -> tuple[int, int, int, int]:
+        dt = self.tick_dt
+        regime = regime_of_mode(mode)
+        rc3 = rc[RC_CHANNEL_THROTTLE - 1]
+        roll_in = _stick(rc[RC_CHANNEL_ROLL - 1]) * self.angle_max
+        pitch_ned = _stick(rc[RC_CHANNEL_PITCH - 1]) * self.angle_max
+        yaw_rate = -_stick(rc[RC_CHANNEL_YAW - 1]) * math.radians(self.cfg.pilot_yaw_rate_deg_s)
+        q, rates = est.q, est.rates
+        w, x, y, z = q
+        bzz = 1 - 2 * (x * x + y * y)
+        full = 4.0 * self.fmax
+        if mode in (CopterMode.STABILIZE, CopterMode.REVERSE):
+            thr = self._pilot_throttle(rc3)
+            if throttle_fraction(rc3) < 0.02:
+                return self._idle(est)
+            self.yaw_target += yaw_rate * dt
+            inverted = mode == CopterMode.REVERSE
+            qt = quat_from_euler_flu(roll_in + (math.pi if inverted else 0.0), -pitch_ned,
+                                     self.yaw_target)
+            # angle boost in N only (R: none, as the contract says)
+            thrust = -thr * full if inverted else thr * full / max(bzz, 0.5)
+            integrate = True
+        elif mode == CopterMode.ALT_HOLD:
+            s = throttle_fraction(rc3)
+            climb = 0.0
+            if s > 0.6:
+                climb = (s - 0.6) / 0.4 * self.cfg.pilot_climb_m_s
+            elif s < 0.4:
+                climb = (s - 0.4) / 0.4 * self.cfg.pilot_climb_m_s
+            if self.land_complete and climb <= 0.0:
+                return self._idle(est)
+            self.alt_target += climb * dt
+            self.alt_target = min(self.alt_target, est.position[2] + 1.0)
+            self.alt_target = max(self.alt_target, est.position[2] - 1.0)
+            self.yaw_target += yaw_rate * dt
+            qt = quat_from_euler_flu(roll_in, -pitch_ned, self.yaw_target)
+            vref = self.pos.velocity_target(est.position, (0.0, 0.0, self.alt_target))
+            f = self.pos.force(est.velocity, (est.velocity[0], est.velocity[1], vref[2] +
+                                              climb), dt)
+            thrust = f[2] / max(bzz, 0.5)
+            integrate = True
+        else:  # GUIDED, LOITER, LAND: position hold
+            target = self.target or est.position
+            v_ff = (0.0, 0.0, 0.0)
+            if mode == CopterMode.LOITER:
+                s = throttle_fraction(rc3)
+                climb = (s - 0.6) / 0.4 * self.cfg.pilot_climb_m_s if s > 0.6 else \
+                    (s - 0.4) / 0.4 * self.cfg.pilot_climb_m_s if s < 0.4 else 0.0
+                c, sn = math.cos(self.yaw_target), math.sin(self.yaw_target)
+                fwd = -_stick(rc[RC_CHANNEL_PITCH - 1]) * self.cfg.max_speed_m_s
+                left = -_stick(rc[RC_CHANNEL_ROLL - 1]) * self.cfg.max_speed_m_s
+                vx, vy = c * fwd - sn * left, sn * fwd + c * left
+                target = (target[0] + vx * dt, target[1] + vy * dt, target[2] + climb * dt)
+                self.target = target
+                self.yaw_target += yaw_rate * dt
+            if mode == CopterMode.LAND:
+                target = (target[0], target[1], est.position[2])
+                v_ff = (0.0, 0.0, -self.cfg.land_speed_m_s)
+            elif self.land_complete and target[2] < est.position[2] + 0.05:
+                return self._idle(est)
+            if self.guided_yaw is not None and mode == CopterMode.GUIDED:
+                self.yaw_target = self.guided_yaw
+            vref = self.pos.velocity_target(est.position, target, v_ff)
+            if mode == CopterMode.LAND:
+                vref = (vref[0], vref[1], -self.cfg.land_speed_m_s)
+            fx, fy, fz = self.pos.force(est.velocity, vref, dt)
+            qt = attitude_from_force(fx, fy, fz, self.yaw_target, False)
+            bx, by = 2 * (x * z + w * y), 2 * (y * z - w * x)
+            thrust = fx * bx + fy * by + fz * bzz
+            integrate = True
+        tau = self.att.update(q, rates, qt, dt, (0.0, 0.0, 0.0), integrate)
+        lo, hi = (0.0, full) if regime == Regime.N else (-full, 0.0)
+        thrust = min(max(thrust, lo), hi)
+        self.collective = thrust
+        mix = self.mixer.mix_flight(regime, thrust, tau[0], tau[1], tau[2])
+        pwm = self.curve.pwm_for_forces(mix.forces, regime).pwm
+        o = self._out_of_motor
+        out = [PWM_NEUTRAL] * 4
+        for i in range(4):
+            out[o[i]] = pwm[i]
+        return (out[0], out[1], out[2], out[3])
+
+    def _idle(self, est: Estimate) -> tuple[int, int, int, int]:
+        """Ground idle: 1500 on every motor (3D ESCs), controllers relaxed."""
+        self.att.reset()
+        self.pos.reset()
+        self.yaw_target = _yaw_flu(est)
+        self.alt_target = est.position[2]
+        self.collective = 0.0
+        return NEUTRAL4
+
+
+def _yaw_flu(est: Estimate) -> float:
+    return -est.yaw

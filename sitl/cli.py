@@ -1,0 +1,138 @@
+"""`bimppi sitl` / `python -m sitl`: the simulated vehicle as a MAVLink autopilot."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from bimppi_link import schema
+from bimppi_link.schema import ConfigError
+
+DEFAULT_COMPANION = "udpin:127.0.0.1:14551"
+DEFAULT_GCS = "udpin:127.0.0.1:14550"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--companion", default=DEFAULT_COMPANION, metavar="URL",
+                   help=f"link to the companion, vehicle side (default {DEFAULT_COMPANION}; "
+                        "the companion connects with udpout: to it)")
+    p.add_argument("--gcs", default=DEFAULT_GCS, metavar="URL",
+                   help=f"link to the ground station (default {DEFAULT_GCS}); 'none' = off")
+    p.add_argument("--scenario", metavar="NAME|FILE",
+                   help="scripted pilot: a shipped scenario name or a YAML file "
+                        "(--list-scenarios shows the names)")
+    p.add_argument("--list-scenarios", action="store_true", help="print the shipped names")
+    p.add_argument("--seed", type=int, default=0, help="random seed (disturbance, noise)")
+    p.add_argument("--speedup", type=float, default=1.0, metavar="N",
+                   help="simulated seconds per wall-clock second (default 1)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S simulated seconds (default: run until signalled, or "
+                        "the scenario's duration_s)")
+    p.add_argument("--truth-log", metavar="FILE", help="write the true state as CSV")
+    p.add_argument("--config", metavar="FILE", help="sim config YAML (see docs/sitl.md)")
+    p.add_argument("--quiet", action="store_true", help="no event lines on stderr")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("sitl", help="run the simulated vehicle (SITL autopilot)",
+                              description=__doc__)
+    add_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _fail(msg: str) -> int:
+    print(f"bimppi sitl: {msg}", file=sys.stderr, flush=True)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    from . import config as sim_config
+    from . import pilot as pilot_mod
+
+    if args.list_scenarios:
+        for name in pilot_mod.shipped():
+            print(name)
+        return 0
+    if not args.speedup > 0:
+        return _fail(f"--speedup must be > 0, got {args.speedup}")
+    try:
+        scenario = pilot_mod.load(args.scenario) if args.scenario else None
+        data = sim_config.resolve_file(args.config) if args.config else {}
+        if scenario is not None and scenario.sim:
+            data = schema.deep_merge(data, scenario.sim)
+        cfg = sim_config.from_mapping(data)
+        from .sim import SimVehicle
+
+        vehicle = SimVehicle(cfg, args.seed, scenario.start.state() if scenario else None)
+    except ConfigError as exc:
+        return _fail(f"configuration error: {exc}")
+    from .server import LinkError, Server, UdpLink
+
+    log = (lambda s: None) if args.quiet else \
+        (lambda s: print(s, file=sys.stderr, flush=True))
+    links: list[UdpLink] = []
+    try:
+        links.append(UdpLink("companion", args.companion, cfg.autopilot.sysid,
+                             vehicle.tick_us))
+        if args.gcs and args.gcs.lower() != "none":
+            links.append(UdpLink("gcs", args.gcs, cfg.autopilot.sysid, vehicle.tick_us))
+    except LinkError as exc:
+        for link in links:
+            link.close()
+        return _fail(str(exc))
+    truth = None
+    if args.truth_log:
+        from .truthlog import TruthLog
+
+        try:
+            truth = TruthLog(args.truth_log, cfg.truth_log.rate_hz)
+        except OSError as exc:
+            for link in links:
+                link.close()
+            return _fail(f"cannot write --truth-log {args.truth_log}: {exc.strerror}")
+    pilot = None
+    if scenario is not None:
+        pilot = pilot_mod.ScriptedPilot(scenario, log)
+        pilot.prepare(vehicle)
+
+    def on_tick(v: Any) -> None:
+        if pilot is not None:
+            pilot.update(v)
+        if truth is not None:
+            truth.maybe_write(v)
+
+    duration = args.duration
+    if duration is None and scenario is not None:
+        duration = scenario.duration_s
+    server = Server(vehicle, links, args.speedup, duration, on_tick, log)
+
+    def stop(signum: int, frame: Any) -> None:
+        del signum, frame
+        server.stop = True
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    log(f"bimppi sitl: vehicle sysid {cfg.autopilot.sysid} on "
+        + ", ".join(f"{link.name} {link.url}" for link in links)
+        + f", speedup {args.speedup:g}" + (f", scenario {scenario.name}" if scenario else ""))
+    try:
+        return server.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.close()
+        if truth is not None:
+            truth.close()
+        log(f"bimppi sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sitl", description=__doc__)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except KeyboardInterrupt:
+        return 130

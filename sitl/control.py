@@ -1,0 +1,164 @@
+"""The emulated autopilot's cascaded controllers (paper eqs. 24-27), scalar and pure.
+
+- position (24): v_ref = k_pp (p_ref - p) + v_ff;  a_ref = PID(v_ref - v) + g z_W;  f_R = m a_ref
+- reference attitude (25): z_r = f_R / |f_R| (N) or -f_R / |f_R| (R), x_r, y_r from the yaw
+- attitude (26): omega_ref = k_p_eta * (attitude error as a rotation vector) + feed-forward,
+  zeta = PID(omega_ref - omega), tau = J zeta + omega x J omega
+- allocation (27) is bimppi_link.mixer.Mixer.mix_flight with the regime's force range.
+
+The attitude error is taken on quaternions, so the same law holds upright (N) and inverted
+(R, roll equilibrium 180 deg) without Euler singularities.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .config import GainsConfig
+from .physics import quat_mul
+
+Quat = tuple[float, float, float, float]
+Vec3 = tuple[float, float, float]
+
+
+def quat_conj(q: Quat) -> Quat:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def rotation_vector(q: Quat) -> Vec3:
+    """The rotation vector (axis * angle, angle in [0, pi]) of unit quaternion q."""
+    w, x, y, z = q
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-9:
+        return (2 * x, 2 * y, 2 * z)
+    k = 2.0 * math.atan2(s, w) / s
+    return (k * x, k * y, k * z)
+
+
+def quat_from_matrix_columns(xr: Vec3, yr: Vec3, zr: Vec3) -> Quat:
+    """Unit quaternion of the rotation whose columns are xr, yr, zr."""
+    m00, m10, m20 = xr
+    m01, m11, m21 = yr
+    m02, m12, m22 = zr
+    tr = m00 + m11 + m22
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        return (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    if m00 > m11 and m00 > m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2
+        return ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    if m11 > m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2
+        return ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    s = math.sqrt(1.0 + m22 - m00 - m11) * 2
+    return ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+
+
+def cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def attitude_from_force(fx: float, fy: float, fz: float, yaw: float, inverted: bool) -> Quat:
+    """Eq. 25: the attitude whose thrust axis carries f_R, heading `yaw` (FLU/NWU sense).
+
+    Upright the body z axis points along f_R; inverted (R: thrust along -z_B) against it.
+    """
+    n = math.sqrt(fx * fx + fy * fy + fz * fz) or 1e-9
+    zr = (fx / n, fy / n, fz / n)
+    if inverted:
+        zr = (-zr[0], -zr[1], -zr[2])
+    heading = (math.cos(yaw), math.sin(yaw), 0.0)
+    yr = cross(zr, heading)
+    ny = math.sqrt(yr[0] ** 2 + yr[1] ** 2 + yr[2] ** 2) or 1e-9
+    yr = (yr[0] / ny, yr[1] / ny, yr[2] / ny)
+    xr = cross(yr, zr)  # inverted this is R_z(yaw) R_x(pi): the nose stays on the heading
+    return quat_from_matrix_columns(xr, yr, zr)
+
+
+class AttitudeController:
+    """Eq. 26 with an integrator on the rate loop (ArduPilot's rate PID)."""
+
+    def __init__(self, gains: GainsConfig, inertia: Vec3) -> None:
+        self.g = gains
+        self.inertia = inertia
+        self.reset()
+
+    def reset(self) -> None:
+        self._i = [0.0, 0.0, 0.0]
+        self._last_err: list[float] | None = None
+
+    def update(self, q: Quat, rates: Vec3, q_target: Quat, dt: float,
+               ff: Vec3 = (0.0, 0.0, 0.0), integrate: bool = True) -> Vec3:
+        """Body torque (FLU, N m) driving q toward q_target."""
+        g = self.g
+        e = rotation_vector(quat_mul(quat_conj(q), q_target))
+        kp = g.kp_angle
+        lim = g.max_rate_rad_s
+        wref = [max(-lim, min(lim, kp * e[i] + ff[i])) for i in range(3)]
+        err = [wref[i] - rates[i] for i in range(3)]
+        last = self._last_err or err
+        self._last_err = err
+        ilim = g.rate_integrator_limit
+        zeta = [0.0, 0.0, 0.0]
+        for i in range(3):
+            if integrate:
+                self._i[i] = max(-ilim, min(ilim, self._i[i] + g.ki_rate[i] * err[i] * dt))
+            d = (err[i] - last[i]) / dt if dt > 0 else 0.0
+            zeta[i] = g.kp_rate[i] * err[i] + self._i[i] + g.kd_rate[i] * d
+        ix, iy, iz = self.inertia
+        wx, wy, wz = rates
+        # tau = J zeta + omega x J omega
+        return (ix * zeta[0] + (iz - iy) * wy * wz,
+                iy * zeta[1] + (ix - iz) * wz * wx,
+                iz * zeta[2] + (iy - ix) * wx * wy)
+
+
+class PositionController:
+    """Eq. 24: position -> velocity (PID) -> force f_R, with speed and tilt bounds."""
+
+    def __init__(self, gains: GainsConfig, mass: float, gravity: float, max_speed: float,
+                 max_climb: float, max_tilt: float) -> None:
+        self.g = gains
+        self.m = mass
+        self.grav = gravity
+        self.max_speed = max_speed
+        self.max_climb = max_climb
+        self.max_tilt = max_tilt
+        self.reset()
+
+    def reset(self) -> None:
+        self._i = [0.0, 0.0, 0.0]
+        self._last_err: list[float] | None = None
+
+    def velocity_target(self, p: Vec3, p_ref: Vec3, v_ff: Vec3 = (0.0, 0.0, 0.0)) -> Vec3:
+        kp = self.g.kp_position
+        vx = kp * (p_ref[0] - p[0]) + v_ff[0]
+        vy = kp * (p_ref[1] - p[1]) + v_ff[1]
+        vz = kp * (p_ref[2] - p[2]) + v_ff[2]
+        h = math.hypot(vx, vy)
+        if h > self.max_speed:
+            vx, vy = vx * self.max_speed / h, vy * self.max_speed / h
+        vz = max(-self.max_climb, min(self.max_climb, vz))
+        return (vx, vy, vz)
+
+    def force(self, v: Vec3, v_ref: Vec3, dt: float, integrate: bool = True) -> Vec3:
+        """f_R = m (PID(v_ref - v) + g z_W), horizontal part bounded by the tilt limit."""
+        g = self.g
+        err = [v_ref[i] - v[i] for i in range(3)]
+        last = self._last_err or err
+        self._last_err = err
+        a = [0.0, 0.0, 0.0]
+        for i in range(3):
+            if integrate:
+                self._i[i] = max(-3.0, min(3.0, self._i[i] + g.ki_velocity * err[i] * dt))
+            d = (err[i] - last[i]) / dt if dt > 0 else 0.0
+            a[i] = g.kp_velocity * err[i] + self._i[i] + g.kd_velocity * d
+        az = a[2] + self.grav
+        az = max(0.2 * self.grav, az)
+        hmax = az * math.tan(self.max_tilt)
+        h = math.hypot(a[0], a[1])
+        if h > hmax:
+            a[0], a[1] = a[0] * hmax / h, a[1] * hmax / h
+        return (self.m * a[0], self.m * a[1], self.m * az)

@@ -1,0 +1,80 @@
+"""What the EKF reports: the true state delayed, plus a constant bias and white noise.
+
+Pure and seeded. `record` is called once per physics step with the truth; `estimate` draws
+the noisy, delayed output the autopilot uses and reports (ATTITUDE). Angles and rates come
+out both in the simulator's frames (for the emulated controllers) and in ArduPilot's
+NED/FRD convention (for MAVLink).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from dataclasses import dataclass
+
+from .config import EstimatorConfig
+from .physics import Physics, ardupilot_euler, quat_mul
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    t_us: int  # the time the estimate is issued (simulated)
+    q: tuple[float, float, float, float]  # body FLU -> world NWU
+    rates: tuple[float, float, float]  # body FLU, rad/s
+    position: tuple[float, float, float]  # world NWU, m
+    velocity: tuple[float, float, float]  # m/s
+    roll: float  # ArduPilot: rad, (-pi, pi]
+    pitch: float
+    yaw: float
+    rollspeed: float  # ArduPilot body FRD rates, rad/s
+    pitchspeed: float
+    yawspeed: float
+
+
+def small_rotation(ex: float, ey: float, ez: float) -> tuple[float, float, float, float]:
+    half = 0.5 * math.sqrt(ex * ex + ey * ey + ez * ez)
+    if half < 1e-12:
+        return (1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez)
+    s = math.sin(half) / (2 * half)
+    return (math.cos(half), ex * s, ey * s, ez * s)
+
+
+class Estimator:
+    def __init__(self, cfg: EstimatorConfig, dt: float, seed: int = 0) -> None:
+        self.cfg = cfg
+        self.delay_steps = round(cfg.delay_s / dt)
+        self._buf: deque[tuple] = deque(maxlen=self.delay_steps + 1)
+        self._rng = random.Random((seed << 1) ^ 0x5EED)
+        br, bp, byaw = cfg.attitude_bias_rad
+        # FRD (roll, pitch, yaw) bias -> FLU body rotation (pitch and yaw change sign)
+        self._bias_q = small_rotation(br, -bp, -byaw)
+        self._rate_bias = cfg.rate_bias_rad_s
+
+    def record(self, phys: Physics) -> None:
+        self._buf.append((phys.t_us, phys.q, phys.wx, phys.wy, phys.wz, phys.px, phys.py,
+                          phys.pz, phys.vx, phys.vy, phys.vz))
+
+    def estimate(self) -> Estimate:
+        """The estimate issued now: the oldest sample in the delay line, with errors."""
+        t_us = self._buf[-1][0]
+        _, q, wx, wy, wz, px, py, pz, vx, vy, vz = self._buf[0]
+        c = self.cfg
+        g = self._rng.gauss
+        sa = c.attitude_noise_rad
+        if sa > 0:
+            q = quat_mul(q, small_rotation(g(0, sa), g(0, sa), g(0, sa)))
+        q = quat_mul(q, self._bias_q)
+        sr = c.rate_noise_rad_s
+        bp, bq, br = self._rate_bias
+        p = wx + bp + (g(0, sr) if sr > 0 else 0.0)
+        qq = -wy + bq + (g(0, sr) if sr > 0 else 0.0)
+        r = -wz + br + (g(0, sr) if sr > 0 else 0.0)
+        sp, sv = c.position_noise_m, c.velocity_noise_m_s
+        if sp > 0:
+            px, py, pz = px + g(0, sp), py + g(0, sp), pz + g(0, sp)
+        if sv > 0:
+            vx, vy, vz = vx + g(0, sv), vy + g(0, sv), vz + g(0, sv)
+        roll, pitch, yaw = ardupilot_euler(q)
+        return Estimate(t_us, q, (p, -qq, -r), (px, py, pz), (vx, vy, vz), roll, pitch, yaw,
+                        p, qq, r)

@@ -1,0 +1,459 @@
+"""The thin MAVLink shell around SimVehicle: two UDP links (companion, GCS), message
+intervals per link, command handling and pacing of simulated time against the wall clock.
+
+MAVLink 2, sysid S (default 1), compid 1, MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA.
+A `udpin:` link learns its peer from the first valid packet and sends nothing before;
+a `udpout:` link sends to the given address from the start. Every input survives garbage:
+undecodable datagrams, bad CRCs, unknown ids and non-finite numbers are counted, never fatal.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import select
+import socket
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from bimppi_link.protocol import (
+    ACTUATOR_GROUP,
+    ATTITUDE_RATE_HZ_DEFAULT,
+    AUTOPILOT_COMPID,
+    HEARTBEAT_PERIOD_S,
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_TYPE_QUADROTOR,
+    MSG_ACTUATOR_CONTROL_TARGET,
+    MSG_ATTITUDE,
+    MSG_HEARTBEAT,
+    MSG_RC_CHANNELS,
+    MSG_SERVO_OUTPUT_RAW,
+    MSG_SET_MODE,
+    RC_CHANNELS_RATE_HZ_DEFAULT,
+    SERVO_OUTPUT_RATE_HZ_DEFAULT,
+    CopterMode,
+    FrameRejection,
+    control_from_pwm,
+)
+
+from .autopilot import FORCE_DISARM_MAGIC
+from .sim import SimVehicle
+from .stream import REJECTION_NAMES
+
+MSG_LOCAL_POSITION_NED = 32
+MSG_NAMED_VALUE_INT = 252
+MSG_SYS_STATUS = 1
+MAV_CMD_DO_SET_MODE_FLAG = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+COUNTER_PERIOD_US = 1_000_000
+
+# msg id -> default interval (us); -1 = off until requested
+DEFAULT_INTERVALS_US = {
+    MSG_ATTITUDE: round(1e6 / ATTITUDE_RATE_HZ_DEFAULT),
+    MSG_RC_CHANNELS: round(1e6 / RC_CHANNELS_RATE_HZ_DEFAULT),
+    MSG_SERVO_OUTPUT_RAW: round(1e6 / SERVO_OUTPUT_RATE_HZ_DEFAULT),
+    MSG_NAMED_VALUE_INT: COUNTER_PERIOD_US,
+    MSG_LOCAL_POSITION_NED: -1,
+    MSG_SYS_STATUS: -1,
+}
+STREAMABLE = set(DEFAULT_INTERVALS_US) | {MSG_ACTUATOR_CONTROL_TARGET, MSG_HEARTBEAT}
+
+
+class LinkError(Exception):
+    """A link could not be opened (port taken, bad URL): exit 2 with this message."""
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """'udpin:HOST:PORT' / 'udpout:HOST:PORT' (pymavlink style; 'udp:' = udpin)."""
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpin", "udp", "udpout"):
+        raise LinkError(f"unsupported connection string {url!r} "
+                        "(use udpin:HOST:PORT or udpout:HOST:PORT)")
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise LinkError(f"bad port in {url!r}") from None
+    if not 0 < port < 65536:
+        raise LinkError(f"bad port in {url!r}")
+    scheme = "udpin" if parts[0] == "udp" else parts[0]
+    return scheme, parts[1] or "127.0.0.1", port
+
+
+class UdpLink:
+    """One MAVLink 2 UDP endpoint with its own message intervals."""
+
+    def __init__(self, name: str, url: str, sysid: int, tick_us: int) -> None:
+        self.name = name
+        self.url = url
+        scheme, host, port = parse_url(url)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.peer: tuple[str, int] | None = None
+        try:
+            if scheme == "udpin":
+                self.sock.bind((host, port))
+            else:
+                self.sock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "", 0))
+                self.peer = (host, port)
+        except OSError as exc:
+            self.sock.close()
+            what = "address already in use" if exc.errno == errno.EADDRINUSE else exc.strerror
+            raise LinkError(f"cannot open the {name} link on udp {host}:{port} ({url}): "
+                            f"{what}") from None
+        self.sock.setblocking(False)
+        self.mav = mavlink2.MAVLink(self, sysid, AUTOPILOT_COMPID)
+        self.mav.robust_parsing = True
+        self.tick_us = tick_us
+        self.intervals = dict(DEFAULT_INTERVALS_US)
+        self.echo_interval: int | None = None  # None: tied to SERVO_OUTPUT_RAW
+        self.next_due: dict[int, int] = {}
+        self.send_errors = 0
+
+    # file-like for MAVLink.send
+    def write(self, buf: bytes) -> None:
+        if self.peer is None:
+            return
+        try:
+            self.sock.sendto(buf, self.peer)
+        except OSError:
+            self.send_errors += 1
+
+    def receive(self) -> list[tuple[object, tuple[str, int]]]:
+        out: list[tuple[object, tuple[str, int]]] = []
+        for _ in range(256):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break  # e.g. ICMP port unreachable surfaced as ECONNREFUSED
+            mav = self.mav
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception:  # any parser failure is garbage, never fatal
+                msgs = [None]
+            for m in msgs:
+                out.append((m, addr))
+        return out
+
+    def set_interval(self, msg_id: int, interval_us: float, now_us: int) -> int:
+        if msg_id not in STREAMABLE or msg_id == MSG_HEARTBEAT:
+            return MAV_RESULT_DENIED if msg_id != MSG_HEARTBEAT else MAV_RESULT_ACCEPTED
+        if not math.isfinite(interval_us):
+            return MAV_RESULT_DENIED
+        if msg_id == MSG_ACTUATOR_CONTROL_TARGET:
+            if interval_us == 0:
+                self.echo_interval = None
+            else:
+                self.echo_interval = -1 if interval_us < 0 else max(int(interval_us),
+                                                                    self.tick_us)
+            self.next_due.pop(msg_id, None)
+            return MAV_RESULT_ACCEPTED
+        if interval_us < 0:
+            value = -1
+        elif interval_us == 0:
+            value = DEFAULT_INTERVALS_US[msg_id]
+        else:
+            value = max(int(interval_us), self.tick_us)  # at most once per loop
+        self.intervals[msg_id] = value
+        self.next_due[msg_id] = now_us
+        return MAV_RESULT_ACCEPTED
+
+    def due(self, msg_id: int, interval: int, now_us: int) -> bool:
+        if interval < 0 or self.peer is None:
+            return False
+        nxt = self.next_due.get(msg_id)
+        if nxt is None or now_us >= nxt:
+            # keep the phase but never queue a backlog
+            base = now_us if nxt is None or now_us - nxt >= interval else nxt
+            self.next_due[msg_id] = base + interval
+            return True
+        return False
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@dataclass
+class ServerStats:
+    received: int = 0
+    garbage: int = 0
+    handler_errors: int = 0
+    by_type: dict[str, int] = field(default_factory=dict)
+
+
+class Server:
+    def __init__(self, vehicle: SimVehicle, links: list[UdpLink], speedup: float = 1.0,
+                 duration_s: float | None = None,
+                 on_tick: Callable[[SimVehicle], None] | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.v = vehicle
+        self.ap = vehicle.autopilot
+        self.links = links
+        self.speedup = speedup
+        self.end_us = None if duration_s is None else vehicle.t_us + round(duration_s * 1e6)
+        self.on_tick = on_tick
+        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.stop = False
+        self.stats = ServerStats()
+        self._hb_next = 0
+        self._socks = [link.sock for link in links]
+        self._by_sock = {link.sock: link for link in links}
+
+    # --- input --------------------------------------------------------------------------
+    def poll(self, timeout: float = 0.0) -> None:
+        try:
+            ready, _, _ = select.select(self._socks, [], [], timeout)
+        except InterruptedError:
+            return
+        for sock in ready:
+            link = self._by_sock[sock]
+            for msg, addr in link.receive():
+                self._handle(link, msg, addr)
+
+    def _garbage(self) -> None:
+        self.stats.garbage += 1
+        self.ap.stream.counters.garbage += 1
+
+    def _handle(self, link: UdpLink, msg: object, addr: tuple[str, int]) -> None:
+        if msg is None or not hasattr(msg, "get_type"):
+            self._garbage()
+            return
+        mtype = msg.get_type()  # type: ignore[attr-defined]
+        if mtype == "BAD_DATA":
+            self._garbage()
+            return
+        if link.peer is None or link.peer != addr:
+            if link.peer is None:
+                self.log(f"sitl: {link.name} link peer {addr[0]}:{addr[1]}")
+            link.peer = addr  # udpin: reply to whoever spoke last with a valid packet
+            self._heartbeat(link)
+        self.stats.received += 1
+        self.stats.by_type[mtype] = self.stats.by_type.get(mtype, 0) + 1
+        try:
+            self._dispatch(link, mtype, msg)
+        except Exception as exc:  # a bad message must not stop the vehicle
+            self.stats.handler_errors += 1
+            self._garbage()
+            self.log(f"sitl: dropped a {mtype}: {exc!r}")
+
+    def _dispatch(self, link: UdpLink, mtype: str, msg: object) -> None:
+        m = msg
+        t = self.v.t_us
+        ap = self.ap
+        if mtype == "SET_ACTUATOR_CONTROL_TARGET":
+            ap.on_frame(t, m.target_system, m.target_component, m.group_mlx,  # type: ignore
+                        m.time_usec, list(m.controls))  # type: ignore[attr-defined]
+        elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            if m.target_system not in (0, ap.sysid) or \
+                    m.target_component not in (0, AUTOPILOT_COMPID):  # type: ignore
+                return
+            params = [m.param1, m.param2, m.param3, m.param4]  # type: ignore[attr-defined]
+            result = self._command(link, m.command, params)  # type: ignore[attr-defined]
+            link.mav.command_ack_send(m.command, result, 0, 0,  # type: ignore[attr-defined]
+                                      m.get_srcSystem(), m.get_srcComponent())  # type: ignore
+        elif mtype == "SET_MODE":
+            if m.target_system != ap.sysid:  # type: ignore[attr-defined]
+                return
+            result, _ = ap.set_mode(int(m.custom_mode), t)  # type: ignore[attr-defined]
+            link.mav.command_ack_send(MSG_SET_MODE, result, 0, 0, m.get_srcSystem(),  # type: ignore
+                                      m.get_srcComponent())  # type: ignore[attr-defined]
+        elif mtype == "RC_CHANNELS_OVERRIDE":
+            if m.target_system not in (0, ap.sysid):  # type: ignore[attr-defined]
+                return
+            values = [getattr(m, f"chan{i}_raw") for i in range(1, 19)]
+            ap.rc_override(t, values)
+        elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
+            if m.target_system not in (0, ap.sysid):  # type: ignore[attr-defined]
+                return
+            x, y, z = float(m.x), float(m.y), float(m.z)  # type: ignore[attr-defined]
+            if all(math.isfinite(c) for c in (x, y, z)):
+                ap.set_guided_target((x, -y, -z))
+
+    def _command(self, link: UdpLink, command: int, p: list[float]) -> int:
+        ap = self.ap
+        t = self.v.t_us
+        if not all(math.isfinite(x) for x in p[:2]):
+            return MAV_RESULT_DENIED
+        if command == MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] not in (0.0, 1.0):
+                return MAV_RESULT_DENIED
+            result, _ = ap.arm(p[0] == 1.0, t, force=round(p[1]) == FORCE_DISARM_MAGIC)
+            return result
+        if command == MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & MAV_CMD_DO_SET_MODE_FLAG:
+                ap.text(4, "Mode change failed: param1 lacks CUSTOM_MODE_ENABLED")
+                return MAV_RESULT_FAILED
+            result, _ = ap.set_mode(int(p[1]), t)
+            return result
+        if command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            return link.set_interval(int(p[0]), p[1], t)
+        if command == MAV_CMD_REQUEST_MESSAGE:
+            msg_id = int(p[0])
+            if msg_id not in STREAMABLE:
+                return MAV_RESULT_DENIED
+            self._send_one(link, msg_id)
+            return MAV_RESULT_ACCEPTED
+        return MAV_RESULT_UNSUPPORTED
+
+    # --- output -------------------------------------------------------------------------
+    def _heartbeat(self, link: UdpLink) -> None:
+        ap = self.ap
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED \
+            | MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if ap.mode in (CopterMode.GUIDED,):
+            base |= MAV_MODE_FLAG_GUIDED_ENABLED
+        if ap.armed:
+            base |= MAV_MODE_FLAG_SAFETY_ARMED
+        link.mav.heartbeat_send(MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, base, ap.mode,
+                                MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY)
+
+    def _send_one(self, link: UdpLink, msg_id: int) -> None:
+        v = self.v
+        t = v.t_us
+        ms = t // 1000
+        mav = link.mav
+        if msg_id == MSG_HEARTBEAT:
+            self._heartbeat(link)
+        elif msg_id == MSG_ATTITUDE:
+            e = v.estimate
+            mav.attitude_send(ms, e.roll, e.pitch, e.yaw, e.rollspeed, e.pitchspeed,
+                              e.yawspeed)
+        elif msg_id == MSG_RC_CHANNELS:
+            rc = self.ap.channels()
+            mav.rc_channels_send(ms, 16, *rc[:18], 255)
+        elif msg_id == MSG_SERVO_OUTPUT_RAW:
+            o = self.ap.outputs
+            mav.servo_output_raw_send(t & 0xFFFFFFFF, 0, o[0], o[1], o[2], o[3], 0, 0, 0, 0)
+        elif msg_id == MSG_ACTUATOR_CONTROL_TARGET:
+            self._echo(link)
+        elif msg_id == MSG_NAMED_VALUE_INT:
+            self._counters(link)
+        elif msg_id == MSG_LOCAL_POSITION_NED:
+            e = v.estimate
+            px, py, pz = e.position
+            vx, vy, vz = e.velocity
+            mav.local_position_ned_send(ms, px, -py, -pz, vx, -vy, -vz)
+        elif msg_id == MSG_SYS_STATUS:
+            mav.sys_status_send(0, 0, 0, 0, 16800, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def _echo(self, link: UdpLink) -> None:
+        ap = self.ap
+        s = ap.stream
+        state = s.state if ap.mode == CopterMode.INSPECT else 0
+        if state == 1 and ap.armed:
+            applied = list(s.controls)
+        else:
+            applied = [control_from_pwm(p) for p in ap.outputs]
+        controls = [*applied, s.age_ms(self.v.t_us), 0.0, 0.0, 0.0]
+        link.mav.actuator_control_target_send(s.last_time_usec or 0, int(state), controls)
+
+    def _counters(self, link: UdpLink) -> None:
+        c = self.ap.stream.counters
+        ms = self.v.t_us // 1000
+        mav = link.mav
+        mav.named_value_int_send(ms, b"ACT_OK", c.accepted)
+        for r in FrameRejection:
+            mav.named_value_int_send(ms, f"ACT_{REJECTION_NAMES[r].upper()}".encode(),
+                                     c.rejected[r])
+        mav.named_value_int_send(ms, b"MAV_BAD", c.garbage)
+
+    def statustext(self, severity: int, text: str) -> None:
+        for link in self.links:
+            link.mav.statustext_send(severity, text.encode("utf-8")[:50])
+
+    def _emit(self) -> None:
+        t = self.v.t_us
+        ap = self.ap
+        for sev, text in ap.drain_texts():
+            self.statustext(sev, text)
+            self.log(f"sitl: [{t / 1e6:9.3f}] {text}")
+        for event in self.v.physics.drain_events():
+            self.log(f"sitl: [{t / 1e6:9.3f}] physics: {event}")
+        hb = ap.mode_changed or t >= self._hb_next
+        if hb:
+            ap.mode_changed = False
+            self._hb_next = t + round(HEARTBEAT_PERIOD_S * 1e6)
+        for link in self.links:
+            if link.peer is None:
+                continue
+            if hb:
+                self._heartbeat(link)
+            iv = link.intervals
+            if link.due(MSG_ATTITUDE, iv[MSG_ATTITUDE], t):
+                self._send_one(link, MSG_ATTITUDE)
+            servo = link.due(MSG_SERVO_OUTPUT_RAW, iv[MSG_SERVO_OUTPUT_RAW], t)
+            if servo:
+                self._send_one(link, MSG_SERVO_OUTPUT_RAW)
+            if link.echo_interval is None:
+                if servo:
+                    self._echo(link)
+            elif link.due(MSG_ACTUATOR_CONTROL_TARGET, link.echo_interval, t):
+                self._echo(link)
+            for mid in (MSG_RC_CHANNELS, MSG_NAMED_VALUE_INT, MSG_LOCAL_POSITION_NED,
+                        MSG_SYS_STATUS):
+                if link.due(mid, iv[mid], t):
+                    self._send_one(link, mid)
+
+    # --- the loop -----------------------------------------------------------------------
+    def step(self) -> None:
+        if self.on_tick is not None:
+            self.on_tick(self.v)
+        self.v.tick()
+        self._emit()
+        if self.end_us is not None and self.v.t_us >= self.end_us:
+            self.stop = True
+
+    def run(self) -> int:
+        tick_us = self.v.tick_us
+        rate = self.speedup * 1e6  # simulated us per wall second
+        max_lag_us = 200_000
+        wall0 = time.monotonic()
+        sim0 = self.v.t_us
+        self._emit()
+        while not self.stop:
+            now = time.monotonic()
+            target = sim0 + (now - wall0) * rate
+            if target - self.v.t_us > max_lag_us:
+                # The machine cannot keep up: drop the debt (simulated time stays right).
+                sim0 = self.v.t_us + max_lag_us
+                wall0 = now
+                target = sim0
+            n = 0
+            while self.v.t_us + tick_us <= target and not self.stop and n < 2000:
+                self.poll(0.0)
+                self.step()
+                n += 1
+            if self.stop:
+                break
+            next_wall = wall0 + (self.v.t_us + tick_us - sim0) / rate
+            self.poll(max(0.0, min(0.05, next_wall - time.monotonic())))
+        return 0
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+
+__all__ = ["ACTUATOR_GROUP", "LinkError", "Server", "UdpLink", "parse_url"]
