@@ -121,7 +121,7 @@ class EstimatorConfig:
                                                         doc="rad/s, body FRD (p, q, r)")
     position_noise_m: float = field(0.002, check=non_negative,
                                     doc="m, 1 sigma (motion capture)")
-    velocity_noise_m_s: float = field(0.01, check=non_negative, doc="m/s, 1 sigma")
+    velocity_noise_m_s: float = field(0.005, check=non_negative, doc="m/s, 1 sigma")
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,14 @@ import math
 from .config import GainsConfig
 from .physics import quat_mul
 
+D_FILTER_HZ = 20.0  # like ATC_RAT_*_FLTD
+
 Quat = tuple[float, float, float, float]
 Vec3 = tuple[float, float, float]
+
+
+def _lpf_alpha(dt: float, cutoff_hz: float) -> float:
+    return dt / (dt + 1.0 / (2 * math.pi * cutoff_hz)) if dt > 0 else 1.0
 
 
 def quat_conj(q: Quat) -> Quat:
@@ -87,6 +93,7 @@ class AttitudeController:
 
     def reset(self) -> None:
         self._i = [0.0, 0.0, 0.0]
+        self._d = [0.0, 0.0, 0.0]
         self._last_err: list[float] | None = None
 
     def update(self, q: Quat, rates: Vec3, q_target: Quat, dt: float,
@@ -98,15 +105,18 @@ class AttitudeController:
         lim = g.max_rate_rad_s
         wref = [max(-lim, min(lim, kp * e[i] + ff[i])) for i in range(3)]
         err = [wref[i] - rates[i] for i in range(3)]
-        last = self._last_err or err
-        self._last_err = err
+        last = self._last_err or list(rates)
+        self._last_err = list(rates)
         ilim = g.rate_integrator_limit
         zeta = [0.0, 0.0, 0.0]
+        a = _lpf_alpha(dt, D_FILTER_HZ)
         for i in range(3):
             if integrate:
                 self._i[i] = max(-ilim, min(ilim, self._i[i] + g.ki_rate[i] * err[i] * dt))
-            d = (err[i] - last[i]) / dt if dt > 0 else 0.0
-            zeta[i] = g.kp_rate[i] * err[i] + self._i[i] + g.kd_rate[i] * d
+            # derivative on the measurement (no kick from target steps), low-passed
+            d = -(rates[i] - last[i]) / dt if dt > 0 else 0.0
+            self._d[i] += a * (d - self._d[i])
+            zeta[i] = g.kp_rate[i] * err[i] + self._i[i] + g.kd_rate[i] * self._d[i]
         ix, iy, iz = self.inertia
         wx, wy, wz = rates
         # tau = J zeta + omega x J omega
@@ -130,6 +140,7 @@ class PositionController:
 
     def reset(self) -> None:
         self._i = [0.0, 0.0, 0.0]
+        self._d = [0.0, 0.0, 0.0]
         self._last_err: list[float] | None = None
 
     def velocity_target(self, p: Vec3, p_ref: Vec3, v_ff: Vec3 = (0.0, 0.0, 0.0)) -> Vec3:
@@ -147,14 +158,16 @@ class PositionController:
         """f_R = m (PID(v_ref - v) + g z_W), horizontal part bounded by the tilt limit."""
         g = self.g
         err = [v_ref[i] - v[i] for i in range(3)]
-        last = self._last_err or err
-        self._last_err = err
+        last = self._last_err or list(v)
+        self._last_err = list(v)
         a = [0.0, 0.0, 0.0]
+        k = _lpf_alpha(dt, D_FILTER_HZ / 4)
         for i in range(3):
             if integrate:
                 self._i[i] = max(-3.0, min(3.0, self._i[i] + g.ki_velocity * err[i] * dt))
-            d = (err[i] - last[i]) / dt if dt > 0 else 0.0
-            a[i] = g.kp_velocity * err[i] + self._i[i] + g.kd_velocity * d
+            d = -(v[i] - last[i]) / dt if dt > 0 else 0.0
+            self._d[i] += k * (d - self._d[i])
+            a[i] = g.kp_velocity * err[i] + self._i[i] + g.kd_velocity * self._d[i]
         az = a[2] + self.grav
         az = max(0.2 * self.grav, az)
         hmax = az * math.tan(self.max_tilt)

@@ -320,8 +320,9 @@ class Physics:
         self.releases += 1
         self._capture_armed = False
         self.normal_force = 0.0
-        if thrust > 0.0 and math.cos(self.phi) > 0.0:
-            self.events.append("took off from the pipe")
+        if thrust > 0.5 * self.m * self.g * max(math.cos(self.phi), 0.0):
+            self.events.append(f"took off from the pipe at roll {math.degrees(self.phi):.1f} "
+                               "deg")
         else:
             self.fall_offs += 1
             self.events.append(f"left the pipe at roll {math.degrees(self.phi):.1f} deg "
@@ -441,8 +442,11 @@ class Physics:
         bxx = 1 - 2 * (y * y + z * z)
         heading = 0.0 if bxx >= 0 else math.pi
         ax = 1.0 if heading == 0.0 else -1.0
-        # offset = r (0, -ax sin phi, cos phi)
-        phi = math.atan2(-ax * uy, uz)
+        # The gear seats itself around the pipe: phi is the vehicle's own roll (body z
+        # against the pipe axis), and the position slides the little needed to match.
+        bzy = 2 * (y * z - w * x)
+        bzz = 1 - 2 * (x * x + y * y)
+        phi = math.atan2(-ax * bzy, bzz)
         # angular momentum about the pipe axis (direction ax * world x) is kept
         r = self.r
         oy, oz = uy * r, uz * r

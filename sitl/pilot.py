@@ -43,9 +43,11 @@ from bimppi_link.protocol import (
 )
 from bimppi_link.schema import ConfigError, field, in_range, non_negative, one_of, positive
 
+from .physics import Contact
 from .sim import SimVehicle, StartState
 
 MODE_CHOICES = tuple(m.name for m in CopterMode)
+CONTACTS = tuple(c.name.lower() for c in Contact)
 PWM = in_range(800, 2200)
 
 
@@ -73,6 +75,9 @@ class Step:
     after: float | None = field(None, check=non_negative, doc="s after the previous step")
     when_mode: str | None = field(None, check=one_of(*MODE_CHOICES),
                                   doc="fire only once the vehicle is in this mode")
+    when_contact: str | None = field(None, check=one_of(*CONTACTS),
+                                     doc="fire only once the vehicle is on the pipe / the "
+                                         "floor / in the air (what the pilot sees)")
     rc: Sticks | None = field(None)
     ramp_s: float = field(0.0, check=non_negative, doc="s, ramp of the rc values")
     mode: str | None = field(None, check=one_of(*MODE_CHOICES), doc="the pilot's switch")
@@ -103,6 +108,20 @@ class Start:
 
 
 @dataclass(frozen=True)
+class Expect:
+    """The outcome a headless run of the scenario must reach (tests/sitl checks it)."""
+
+    contact: str | None = field(None, check=one_of(*CONTACTS))
+    roll_deg: float | None = field(None, doc="deg, true roll at the end (ArduPilot sense)")
+    roll_tolerance_deg: float = field(15.0, check=positive, doc="deg")
+    armed: bool | None = field(None)
+    mode: str | None = field(None, check=one_of(*MODE_CHOICES))
+    max_crashes: int = field(0, check=non_negative)
+    max_pipe_strikes: int = field(0, check=non_negative)
+    captures: int | None = field(None, check=non_negative, doc="pipe captures seen")
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str = field(doc="short name")
     description: str = field("", doc="what the flight shows")
@@ -110,7 +129,7 @@ class Scenario:
     start: Start = field(default_factory=Start)
     steps: tuple[Step, ...] = field((), doc="in order")
     sim: dict[str, Any] | None = field(None, doc="sim config overrides (see docs/sitl.md)")
-    expect: dict[str, Any] | None = field(None, doc="what a test checks at the end")
+    expect: Expect = field(default_factory=Expect, doc="what a headless run must reach")
 
     def validate(self) -> None:
         last = -math.inf
@@ -168,6 +187,7 @@ class ScriptedPilot:
             ap._enter(int(CopterMode[s.mode]))
         if s.armed:
             ap.arm(True, v.t_us, force=True)
+            v.spin_up()
         ap.drain_texts()
 
     def done(self) -> bool:
@@ -195,6 +215,9 @@ class ScriptedPilot:
             if t < due:
                 return
             if step.when_mode is not None and ap.mode != CopterMode[step.when_mode]:
+                return
+            if step.when_contact is not None and \
+                    v.physics.contact != Contact[step.when_contact.upper()]:
                 return
             self._fire(step, v)
             self._i += 1

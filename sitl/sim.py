@@ -53,6 +53,15 @@ class SimVehicle:
         self.estimator._buf.clear()
         self.estimator.record(p)
 
+    def spin_up(self) -> None:
+        """Start with the motors already at the autopilot's current command (a start that
+        is already flying or pushing, e.g. under the pipe in REVERSE)."""
+        pwm = self.autopilot.tick(self.physics.t_us, self.estimate)
+        p = self.physics
+        o = p._output_of_motor
+        for i in range(4):
+            p.forces[i] = p.curve.force_for_pwm(pwm[o[i]])
+
     @property
     def t_us(self) -> int:
         return self.physics.t_us
