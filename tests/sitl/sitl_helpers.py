@@ -1,0 +1,35 @@
+"""Helpers for the SITL unit tests (a plain module: tests/sitl has no __init__.py, so
+that the folder name never shadows the real `sitl` package): deterministic, headless, no
+sockets, no timing."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from bimppi_link import schema
+from sitl import config as sim_config
+from sitl.config import Resolved, SimConfig
+from sitl.physics import Physics
+
+QUIET: dict[str, Any] = {
+    "disturbance": {"amplitude_rad_s2": 0.0, "shift_rad_s2": 0.0},
+    "pipe": {"friction_coefficient": 0.0, "viscous_nm_s_rad": 0.0},
+    "motors": {"time_constant_s": 0.0},
+    "physics": {"drag_n_s_m": 0.0, "angular_drag_nm_s_rad": 0.0},
+    "estimator": {"delay_s": 0.0, "attitude_noise_rad": 0.0, "rate_noise_rad_s": 0.0,
+                  "position_noise_m": 0.0, "velocity_noise_m_s": 0.0},
+}
+
+
+def make_config(**overrides: Any) -> SimConfig:
+    return sim_config.from_mapping(schema.deep_merge(QUIET, overrides))
+
+
+def make_physics(seed: int = 0, **overrides: Any) -> Physics:
+    return Physics(Resolved.of(make_config(**overrides)), seed)
+
+
+def pwm_for_force(phys: Physics, force: float) -> float:
+    """The (fractional) PWM that gives `force` N on the simulated motor curve."""
+    return 1500.0 + phys.curve.pwm_offset(force)
+
