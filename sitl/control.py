@@ -89,34 +89,46 @@ class AttitudeController:
     def __init__(self, gains: GainsConfig, inertia: Vec3) -> None:
         self.g = gains
         self.inertia = inertia
+        self._alpha_dt = -1.0
+        self._alpha = 1.0
         self.reset()
+
+    def _set_alpha(self, dt: float) -> float:
+        self._alpha_dt = dt
+        self._alpha = _lpf_alpha(dt, D_FILTER_HZ)
+        return self._alpha
 
     def reset(self) -> None:
         self._i = [0.0, 0.0, 0.0]
         self._d = [0.0, 0.0, 0.0]
-        self._last_err: list[float] | None = None
+        self._last_err: Vec3 | None = None
 
     def update(self, q: Quat, rates: Vec3, q_target: Quat, dt: float,
                ff: Vec3 = (0.0, 0.0, 0.0), integrate: bool = True) -> Vec3:
         """Body torque (FLU, N m) driving q toward q_target."""
         g = self.g
-        e = rotation_vector(quat_mul(quat_conj(q), q_target))
+        ex, ey, ez = rotation_vector(quat_mul(quat_conj(q), q_target))
         kp = g.kp_angle
         lim = g.max_rate_rad_s
-        wref = [max(-lim, min(lim, kp * e[i] + ff[i])) for i in range(3)]
-        err = [wref[i] - rates[i] for i in range(3)]
-        last = self._last_err or list(rates)
-        self._last_err = list(rates)
+        rx, ry, rz = rates
+        err = (min(lim, max(-lim, kp * ex + ff[0])) - rx,
+               min(lim, max(-lim, kp * ey + ff[1])) - ry,
+               min(lim, max(-lim, kp * ez + ff[2])) - rz)
+        last = self._last_err or rates
+        self._last_err = rates
         ilim = g.rate_integrator_limit
+        a = self._alpha if dt == self._alpha_dt else self._set_alpha(dt)
+        ki, kpr, kd = g.ki_rate, g.kp_rate, g.kd_rate
+        ii, dd = self._i, self._d
+        inv_dt = 1.0 / dt if dt > 0 else 0.0
         zeta = [0.0, 0.0, 0.0]
-        a = _lpf_alpha(dt, D_FILTER_HZ)
         for i in range(3):
             if integrate:
-                self._i[i] = max(-ilim, min(ilim, self._i[i] + g.ki_rate[i] * err[i] * dt))
+                v = ii[i] + ki[i] * err[i] * dt
+                ii[i] = ilim if v > ilim else -ilim if v < -ilim else v
             # derivative on the measurement (no kick from target steps), low-passed
-            d = -(rates[i] - last[i]) / dt if dt > 0 else 0.0
-            self._d[i] += a * (d - self._d[i])
-            zeta[i] = g.kp_rate[i] * err[i] + self._i[i] + g.kd_rate[i] * self._d[i]
+            dd[i] += a * ((last[i] - rates[i]) * inv_dt - dd[i])
+            zeta[i] = kpr[i] * err[i] + ii[i] + kd[i] * dd[i]
         ix, iy, iz = self.inertia
         wx, wy, wz = rates
         # tau = J zeta + omega x J omega

@@ -16,8 +16,10 @@ from dataclasses import dataclass
 from .config import EstimatorConfig
 from .physics import Physics, ardupilot_euler, quat_mul
 
+TWO_PI = 2.0 * math.pi
 
-@dataclass(frozen=True, slots=True)
+
+@dataclass(slots=True)  # not frozen: frozen dataclass construction costs ~4 us per sample
 class Estimate:
     t_us: int  # the time the estimate is issued (simulated)
     q: tuple[float, float, float, float]  # body FLU -> world NWU
@@ -51,6 +53,17 @@ class Estimator:
         self._bias_q = small_rotation(br, -bp, -byaw)
         self._rate_bias = cfg.rate_bias_rad_s
 
+    def _normals(self) -> list[float]:
+        """Twelve standard normal draws (Box-Muller, scalar: random.gauss is slower)."""
+        rnd = self._rng.random
+        out: list[float] = []
+        for _ in range(6):
+            r = math.sqrt(-2.0 * math.log(1.0 - rnd()))
+            a = TWO_PI * rnd()
+            out.append(r * math.cos(a))
+            out.append(r * math.sin(a))
+        return out
+
     def record(self, phys: Physics) -> None:
         self._buf.append((phys.t_us, phys.q, phys.wx, phys.wy, phys.wz, phys.px, phys.py,
                           phys.pz, phys.vx, phys.vy, phys.vz))
@@ -60,21 +73,19 @@ class Estimator:
         t_us = self._buf[-1][0]
         _, q, wx, wy, wz, px, py, pz, vx, vy, vz = self._buf[0]
         c = self.cfg
-        g = self._rng.gauss
+        n = self._normals()  # 12 N(0, 1) draws, always drawn: the stream stays aligned
         sa = c.attitude_noise_rad
         if sa > 0:
-            q = quat_mul(q, small_rotation(g(0, sa), g(0, sa), g(0, sa)))
+            q = quat_mul(q, small_rotation(sa * n[0], sa * n[1], sa * n[2]))
         q = quat_mul(q, self._bias_q)
         sr = c.rate_noise_rad_s
         bp, bq, br = self._rate_bias
-        p = wx + bp + (g(0, sr) if sr > 0 else 0.0)
-        qq = -wy + bq + (g(0, sr) if sr > 0 else 0.0)
-        r = -wz + br + (g(0, sr) if sr > 0 else 0.0)
+        p = wx + bp + sr * n[3]
+        qq = -wy + bq + sr * n[4]
+        r = -wz + br + sr * n[5]
         sp, sv = c.position_noise_m, c.velocity_noise_m_s
-        if sp > 0:
-            px, py, pz = px + g(0, sp), py + g(0, sp), pz + g(0, sp)
-        if sv > 0:
-            vx, vy, vz = vx + g(0, sv), vy + g(0, sv), vz + g(0, sv)
+        px, py, pz = px + sp * n[6], py + sp * n[7], pz + sp * n[8]
+        vx, vy, vz = vx + sv * n[9], vy + sv * n[10], vz + sv * n[11]
         roll, pitch, yaw = ardupilot_euler(q)
         return Estimate(t_us, q, (p, -qq, -r), (px, py, pz), (vx, vy, vz), roll, pitch, yaw,
                         p, qq, r)

@@ -178,6 +178,7 @@ class ScriptedPilot:
         self._ramps: list[tuple[int, int, int, int, int]] = []  # ch, from, to, t0, t1
         self.log = log or (lambda s: None)
         self.fired: list[tuple[float, int]] = []
+        self._marks = (0, 0, 0)
 
     def prepare(self, v: SimVehicle) -> None:
         s = self.scenario.start
@@ -189,6 +190,7 @@ class ScriptedPilot:
             ap.arm(True, v.t_us, force=True)
             v.spin_up()
         ap.drain_texts()
+        self._marks = self._counts(v)
 
     def done(self) -> bool:
         return self._i >= len(self.scenario.steps) and not self._ramps
@@ -216,12 +218,26 @@ class ScriptedPilot:
                 return
             if step.when_mode is not None and ap.mode != CopterMode[step.when_mode]:
                 return
-            if step.when_contact is not None and \
-                    v.physics.contact != Contact[step.when_contact.upper()]:
+            if step.when_contact is not None and not self._touched(v, step.when_contact):
                 return
             self._fire(step, v)
             self._i += 1
             self._last_fire_us = t
+            self._marks = self._counts(v)
+
+    @staticmethod
+    def _counts(v: SimVehicle) -> tuple[int, int, int]:
+        p = v.physics
+        return (p.captures, p.touchdowns, p.releases)
+
+    def _touched(self, v: SimVehicle, where: str) -> bool:
+        """In that contact now, or reached it since the last step (a touch can bounce
+        within one loop, before the pilot looks)."""
+        if v.physics.contact == Contact[where.upper()]:
+            return True
+        now = self._counts(v)
+        index = {"pipe": 0, "floor": 1, "air": 2}[where]
+        return now[index] > self._marks[index]
 
     def _fire(self, step: Step, v: SimVehicle) -> None:
         ap = v.autopilot

@@ -14,10 +14,11 @@ def test_the_required_scenarios_are_shipped() -> None:
             "bottom-top-start"} <= set(pilot.shipped())
 
 
+@pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("name", pilot.shipped())
-def test_scenario_reaches_its_outcome(name: str) -> None:
+def test_scenario_reaches_its_outcome(name: str, seed: int) -> None:
     scenario = pilot.load(name)
-    v, _ = headless.run_scenario(scenario, seed=0)
+    v, _ = headless.run_scenario(scenario, seed=seed)
     outcome = headless.check(scenario, v)
     assert outcome.ok, outcome.problems
 
