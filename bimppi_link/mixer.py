@@ -40,13 +40,14 @@ class Mixer:
         self._pitch_col = tuple(float(v) for v in inv[:, 2])
         self._yaw_col = tuple(float(v) for v in inv[:, 3])
         self._roll_row = tuple(float(v) for v in allocation.matrix[1])
+        self._force_ranges = {r: (lo * max_motor_force, hi * max_motor_force)
+                              for r, (lo, hi) in FORCE_RANGE_UNITS.items()}
         self._max_push = max_motor_force / max(abs(c) for c in self._thrust_col)
         # The push changes rarely (ramps, RC), the torque every sample: remember the last one.
         self._limits_for: tuple[float, tuple[float, float]] = (math.nan, (0.0, 0.0))
 
     def force_range(self, regime: Regime) -> tuple[float, float]:
-        lo, hi = FORCE_RANGE_UNITS[regime]
-        return lo * self.fmax, hi * self.fmax
+        return self._force_ranges[regime]
 
     # --- inspection -------------------------------------------------------------------------
     def roll_torque_limits(self, push: float) -> tuple[float, float]:
@@ -97,39 +98,54 @@ class Mixer:
     # --- free flight ------------------------------------------------------------------------
     def mix_flight(self, regime: Regime, thrust: float, roll: float, pitch: float,
                    yaw: float) -> MixResult:
-        """Forces for a body wrench in N or R (thrust signed along body z: negative in R)."""
-        if not all(math.isfinite(v) for v in (thrust, roll, pitch, yaw)):
+        """Forces for a body wrench in N or R (thrust signed along body z: negative in R).
+
+        Written out for four motors: the SITL autopilot calls this every loop.
+        """
+        isfinite = math.isfinite
+        if not (isfinite(thrust) and isfinite(roll) and isfinite(pitch) and isfinite(yaw)):
             return MixResult(ZERO_FORCES, 0.0, True, fault=True)
         lo, hi = self.force_range(regime)
         width = hi - lo
         saturated = False
-        rp = [roll * r + pitch * p for r, p in zip(self._roll_col, self._pitch_col, strict=True)]
-        spread = max(rp) - min(rp)
-        if spread > width:
-            scale = width / spread
-            rp = [v * scale for v in rp]
+        rc, pc, yc, tc = self._roll_col, self._pitch_col, self._yaw_col, self._thrust_col
+        rp0 = roll * rc[0] + pitch * pc[0]
+        rp1 = roll * rc[1] + pitch * pc[1]
+        rp2 = roll * rc[2] + pitch * pc[2]
+        rp3 = roll * rc[3] + pitch * pc[3]
+        spread = max(rp0, rp1, rp2, rp3) - min(rp0, rp1, rp2, rp3)
+        if spread > width:  # roll and pitch alone do not fit: scale them down together
+            k = width / spread
+            rp0, rp1, rp2, rp3 = rp0 * k, rp1 * k, rp2 * k, rp3 * k
             saturated = True
-        yw = [yaw * c for c in self._yaw_col]
-        diff = [a + b for a, b in zip(rp, yw, strict=True)]
-        spread = max(diff) - min(diff)
-        if spread > width:
-            # Reduce yaw only, as far as needed (roll/pitch already fit).
+        y0, y1, y2, y3 = yaw * yc[0], yaw * yc[1], yaw * yc[2], yaw * yc[3]
+        d0, d1, d2, d3 = rp0 + y0, rp1 + y1, rp2 + y2, rp3 + y3
+        if max(d0, d1, d2, d3) - min(d0, d1, d2, d3) > width:
+            # Reduce yaw only, as far as needed (roll and pitch already fit).
             lo_s, hi_s = 0.0, 1.0
             for _ in range(30):
                 mid = 0.5 * (lo_s + hi_s)
-                trial = [a + mid * b for a, b in zip(rp, yw, strict=True)]
-                if max(trial) - min(trial) <= width:
+                t0, t1, t2, t3 = rp0 + mid * y0, rp1 + mid * y1, rp2 + mid * y2, rp3 + mid * y3
+                if max(t0, t1, t2, t3) - min(t0, t1, t2, t3) <= width:
                     lo_s = mid
                 else:
                     hi_s = mid
-            diff = [a + lo_s * b for a, b in zip(rp, yw, strict=True)]
+            d0, d1, d2, d3 = rp0 + lo_s * y0, rp1 + lo_s * y1, rp2 + lo_s * y2, rp3 + lo_s * y3
             saturated = True
         # Collective: as asked where it fits, otherwise shifted (the same force added to every
         # motor) until all are in range; the differential is kept.
-        total = [thrust * c + d for c, d in zip(self._thrust_col, diff, strict=True)]
-        shift = max(lo - min(total), 0.0) + min(hi - max(total), 0.0)
+        f0, f1 = thrust * tc[0] + d0, thrust * tc[1] + d1
+        f2, f3 = thrust * tc[2] + d2, thrust * tc[3] + d3
+        low, high = min(f0, f1, f2, f3), max(f0, f1, f2, f3)
+        shift = (lo - low if low < lo else 0.0) + (hi - high if high > hi else 0.0)
         if shift != 0.0:
             saturated = True
-        forces = tuple(min(max(f + shift, lo), hi) for f in total)
-        achieved_roll = sum(f * y for f, y in zip(forces, self._roll_row, strict=True))
-        return MixResult(forces, achieved_roll, saturated)  # type: ignore[arg-type]
+            f0, f1, f2, f3 = f0 + shift, f1 + shift, f2 + shift, f3 + shift
+        # A last clamp against rounding: nothing leaves the regime's range.
+        f0 = lo if f0 < lo else hi if f0 > hi else f0
+        f1 = lo if f1 < lo else hi if f1 > hi else f1
+        f2 = lo if f2 < lo else hi if f2 > hi else f2
+        f3 = lo if f3 < lo else hi if f3 > hi else f3
+        rr = self._roll_row
+        achieved_roll = f0 * rr[0] + f1 * rr[1] + f2 * rr[2] + f3 * rr[3]
+        return MixResult((f0, f1, f2, f3), achieved_roll, saturated)
