@@ -1,0 +1,225 @@
+"""GCS -> companion commands as pure data: argument checks, COMMAND_LONG encoding, and the
+interpretation of the COMMAND_ACK (plus the STATUSTEXT that explains a refusal).
+
+No socket here: the CLI, the MAVProxy module and the tests share these functions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+
+from ..protocol import (
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_PLAN_ABORT,
+    MAV_CMD_PLAN_START,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_SEVERITY_WARNING,
+    PLAN_NAMES,
+    PlanKind,
+    Regime,
+)
+
+MAV_RESULT_IN_PROGRESS = 5  # MAVLink common: a final ACK will follow
+
+
+class ExitCode(IntEnum):
+    """Exit status of `bimppi gcs mode|inspect|abort` (docs/gcs.md lists them)."""
+
+    ACCEPTED = 0
+    ERROR = 1  # unexpected local failure (cannot read a file, ...)
+    USAGE = 2  # refused locally before anything was sent (bad argument)
+    DENIED = 3  # the companion refused: a guard failed (reason printed)
+    BUSY = 4  # TEMPORARILY_REJECTED: try again later
+    FAILED = 5  # UNSUPPORTED, FAILED or any other result
+    TIMEOUT = 6  # no COMMAND_ACK from the companion in time
+    NO_COMPANION = 7  # no HEARTBEAT from the companion (compid 191) in time
+
+
+RESULT_NAMES = {
+    MAV_RESULT_ACCEPTED: "ACCEPTED",
+    MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
+    MAV_RESULT_DENIED: "DENIED",
+    MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
+    MAV_RESULT_FAILED: "FAILED",
+    MAV_RESULT_IN_PROGRESS: "IN_PROGRESS",
+    6: "CANCELLED",
+}
+
+
+class ArgumentError(ValueError):
+    """A command argument was refused locally; the message says which and why."""
+
+
+# --- argument parsing -----------------------------------------------------------------------
+_REGIME_WORDS = {
+    "n": Regime.N, "normal": Regime.N,
+    "r": Regime.R, "reverse": Regime.R,
+    "i": Regime.I, "inspect": Regime.I, "inspection": Regime.I,
+}
+
+
+def parse_regime(text: str) -> Regime:
+    try:
+        return _REGIME_WORDS[text.strip().lower()]
+    except KeyError:
+        raise ArgumentError(f"mode: expected N, R or I, got {text!r}") from None
+
+
+def parse_plan_kind(text: str) -> PlanKind:
+    wanted = text.strip().lower().replace("_", "-")
+    for kind, name in PLAN_NAMES.items():
+        if wanted == name:
+            return kind
+    names = ", ".join(PLAN_NAMES.values())
+    raise ArgumentError(f"plan: expected one of {names}, got {text!r}")
+
+
+def parse_rate(value: str | float, max_rate_deg_s: float | None = None) -> float:
+    try:
+        rate = float(value)
+    except (TypeError, ValueError):
+        raise ArgumentError(f"--rate: expected a number of deg/s, got {value!r}") from None
+    if not math.isfinite(rate) or rate <= 0:
+        raise ArgumentError(f"--rate: must be a finite number > 0 deg/s, got {value!r}")
+    if max_rate_deg_s is not None and rate > max_rate_deg_s:
+        raise ArgumentError(f"--rate: {rate:g} deg/s exceeds the maximum "
+                            f"{max_rate_deg_s:g} deg/s")
+    return rate
+
+
+def parse_direction(value: str | int | float) -> int:
+    text = str(value).strip()
+    if text in ("+1", "1", "+", "1.0", "+1.0"):
+        return 1
+    if text in ("-1", "-", "-1.0"):
+        return -1
+    raise ArgumentError(f"--direction: expected +1 or -1, got {value!r}")
+
+
+# --- encoding -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Command:
+    """One COMMAND_LONG for the companion: what to send and how to name it to a person."""
+
+    label: str
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+
+
+def _params(*values: float) -> tuple[float, float, float, float, float, float, float]:
+    padded = [float(v) for v in values] + [0.0] * (7 - len(values))
+    return (padded[0], padded[1], padded[2], padded[3], padded[4], padded[5], padded[6])
+
+
+def mode_command(regime: Regime) -> Command:
+    return Command(f"mode {regime.name}", MAV_CMD_DO_SET_MODE,
+                   _params(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(regime)))
+
+
+def plan_command(kind: PlanKind, rate_deg_s: float, direction: int) -> Command:
+    rate = parse_rate(rate_deg_s)
+    direction = parse_direction(direction)
+    return Command(f"inspect {PLAN_NAMES[kind]} {rate:g} deg/s direction {direction:+d}",
+                   MAV_CMD_PLAN_START, _params(int(kind), rate, direction))
+
+
+def abort_command() -> Command:
+    return Command("abort", MAV_CMD_PLAN_ABORT, _params())
+
+
+def command_from_words(words: Sequence[str]) -> Command:
+    """`mode I`, `inspect full --rate 6 [--direction -1]`, `abort` -> Command.
+
+    The word form shared by the MAVProxy module; the CLI uses argparse and the same parsers.
+    """
+    if not words:
+        raise ArgumentError("expected mode, inspect or abort")
+    verb, rest = words[0].lower(), list(words[1:])
+    if verb == "mode":
+        if len(rest) != 1:
+            raise ArgumentError("usage: mode N|R|I")
+        return mode_command(parse_regime(rest[0]))
+    if verb == "abort":
+        if rest:
+            raise ArgumentError("usage: abort (no arguments)")
+        return abort_command()
+    if verb == "inspect":
+        usage = "usage: inspect full|top-bottom|bottom-top --rate DEG_S [--direction +1|-1]"
+        if not rest:
+            raise ArgumentError(usage)
+        kind = parse_plan_kind(rest[0])
+        rate: float | None = None
+        direction = 1
+        i = 1
+        while i < len(rest):
+            key = rest[i]
+            if "=" in key:
+                key, value = key.split("=", 1)
+                i += 1
+            elif i + 1 < len(rest):
+                value = rest[i + 1]
+                i += 2
+            else:
+                raise ArgumentError(f"{key}: missing value; {usage}")
+            if key in ("--rate", "rate"):
+                rate = parse_rate(value)
+            elif key in ("--direction", "direction", "--dir"):
+                direction = parse_direction(value)
+            else:
+                raise ArgumentError(f"unknown option {key!r}; {usage}")
+        if rate is None:
+            raise ArgumentError(f"--rate is required; {usage}")
+        return plan_command(kind, rate, direction)
+    raise ArgumentError(f"unknown command {verb!r}: expected mode, inspect or abort")
+
+
+# --- acknowledgement ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Text:
+    """A STATUSTEXT as the GCS saw it: when, from which component, how severe."""
+
+    t: float
+    compid: int
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    exit_code: ExitCode
+    result: int | None  # MAV_RESULT, None when no ACK arrived
+    reason: str | None
+    summary: str  # one line for a person
+
+
+def pick_reason(texts: Iterable[Text], compid: int) -> str | None:
+    """The STATUSTEXT that explains a refusal: the most severe of those from `compid`,
+    latest first among equals. Warnings and worse are preferred over info."""
+    mine = [t for t in texts if t.compid == compid]
+    if not mine:
+        return None
+    serious = [t for t in mine if t.severity <= MAV_SEVERITY_WARNING]
+    pool = serious or mine
+    return max(pool, key=lambda t: (-t.severity, t.t)).text
+
+
+def interpret_ack(command: Command, result: int | None, reason: str | None) -> Verdict:
+    """What the ACK (or its absence) means for the operator and the exit status."""
+    if result is None:
+        return Verdict(ExitCode.TIMEOUT, None, None,
+                       f"{command.label}: no COMMAND_ACK from the companion (timeout)")
+    name = RESULT_NAMES.get(result, f"result {result}")
+    if result == MAV_RESULT_ACCEPTED:
+        return Verdict(ExitCode.ACCEPTED, result, reason, f"{command.label}: ACCEPTED")
+    code = {MAV_RESULT_DENIED: ExitCode.DENIED,
+            MAV_RESULT_TEMPORARILY_REJECTED: ExitCode.BUSY}.get(result, ExitCode.FAILED)
+    because = f": {reason}" if reason else " (no reason given)"
+    return Verdict(code, result, reason, f"{command.label}: {name}{because}")

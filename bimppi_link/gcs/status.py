@@ -1,0 +1,326 @@
+"""The ground station's picture of the vehicle: a pure model fed MAVLink messages with the
+time they arrived, and a pure formatter that turns it into the lines of the status screen.
+
+The model never reads a clock or a socket: the shell passes `now` in, so the tests can feed
+it any sequence of messages, including garbage, and check what the operator would see.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..protocol import (
+    ACTUATOR_GROUP,
+    AUTOPILOT_COMPID,
+    COMPANION_COMPID,
+    CONTRACT_MODES,
+    CONTROL_SLOT_PHI,
+    CONTROL_SLOT_PHI_REF,
+    CONTROL_SLOT_TORQUE,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MOTOR_COUNT,
+    RC_CHANNEL_THROTTLE,
+    TEXT_STREAM_LOST,
+    CopterMode,
+    EchoState,
+    Regime,
+    hold_pwm,
+    regime_of_mode,
+    throttle_fraction,
+)
+from .commands import Text
+
+RATE_WINDOW_S = 3.0
+LINK_TIMEOUT_S = 3.0  # no HEARTBEAT for this long: the component is shown as lost
+TEXT_HISTORY = 6
+
+# NAMED_VALUE_FLOAT names the companion may send (10 characters at most); anything else
+# it sends is shown under "companion values" as it comes.
+NVF_PHI = ("phi", "phi_rad")
+NVF_PHI_REF = ("phi_ref", "phiref", "ref")
+NVF_TORQUE = ("torque", "tau", "torque_nm")
+NVF_DROPPED = ("dropped", "drops", "drop", "rejected", "frames_drp", "drop_frm")
+NVF_AGE = ("age_ms", "sample_age", "age")
+NVF_LOOP = ("loop_us", "compute_us", "lat_p99", "p99_us")
+
+_STOCK_MODES = {int(m): m.name for m in CopterMode}
+_STOCK_MODES.update({3: "AUTO", 6: "RTL", 7: "CIRCLE", 11: "DRIFT", 13: "SPORT",
+                     16: "POSHOLD", 17: "BRAKE", 20: "GUIDED_NOGPS", 21: "SMART_RTL"})
+_STOCK_MODES.update(CONTRACT_MODES)
+
+
+def mode_name(custom_mode: int | None) -> str:
+    if custom_mode is None:
+        return "?"
+    return _STOCK_MODES.get(custom_mode, f"mode {custom_mode}")
+
+
+def companion_state_name(custom_mode: int | None) -> str:
+    if custom_mode is None:
+        return "?"
+    try:
+        return Regime(custom_mode).name
+    except ValueError:
+        return f"state {custom_mode}"
+
+
+def unwrap(previous: float | None, wrapped: float) -> float:
+    """Continue `previous` (unwrapped, rad) with a new angle that wraps at +-pi."""
+    if previous is None or not math.isfinite(previous):
+        return wrapped
+    return previous + math.remainder(wrapped - previous, 2 * math.pi)
+
+
+def _finite(value: Any) -> float | None:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _clean_text(raw: Any) -> str:
+    if isinstance(raw, bytes | bytearray):
+        raw = bytes(raw).decode("utf-8", "replace")
+    return str(raw).split("\x00", 1)[0].strip()
+
+
+@dataclass
+class Status:
+    """Everything the status screen shows. Units: rad, ms, s; None = not seen yet."""
+
+    sysid: int | None = None
+    ap_mode: int | None = None
+    ap_armed: bool | None = None
+    ap_last_hb: float | None = None
+    companion_state: int | None = None
+    companion_last_hb: float | None = None
+    roll: float | None = None  # autopilot ATTITUDE, unwrapped here
+    phi: float | None = None  # the companion's unwrapped roll (its stream / values)
+    phi_ref: float | None = None
+    torque: float | None = None
+    rc_throttle: int | None = None
+    pwm: list[int | None] = field(default_factory=lambda: [None] * MOTOR_COUNT)
+    echo_state: int | None = None
+    echo_age_ms: float | None = None
+    echo_time_usec: int | None = None
+    frames_seen: int = 0  # SET_ACTUATOR_CONTROL_TARGET frames the GCS saw (if routed)
+    dropped: float | None = None  # the companion's / autopilot's own count, if it sends one
+    stream_lost_events: int = 0
+    values: dict[str, float] = field(default_factory=dict)  # every NAMED_VALUE_FLOAT
+    texts: deque[Text] = field(default_factory=lambda: deque(maxlen=TEXT_HISTORY))
+    arrivals: dict[str, deque[float]] = field(default_factory=dict)
+    garbage: int = 0  # messages the model could not use (bad fields)
+
+
+class StatusModel:
+    """Feed it every received message with its arrival time; read `status`."""
+
+    def __init__(self, sysid: int | None = None) -> None:
+        self.status = Status(sysid=sysid)
+
+    # -- input -----------------------------------------------------------------------------
+    def feed(self, msg: Any, now: float) -> None:
+        try:
+            kind = msg.get_type()
+            src_sys = msg.get_srcSystem()
+            src_comp = msg.get_srcComponent()
+        except AttributeError:
+            self.status.garbage += 1
+            return
+        if kind == "BAD_DATA":
+            self.status.garbage += 1
+            return
+        st = self.status
+        if st.sysid is not None and src_sys != st.sysid:
+            return  # another vehicle on the same link
+        key = f"{'AP' if src_comp == AUTOPILOT_COMPID else src_comp}:{kind}"
+        st.arrivals.setdefault(key, deque()).append(now)
+        self._trim(now)
+        try:
+            handler = getattr(self, f"_on_{kind.lower()}", None)
+            if handler is not None:
+                handler(msg, src_sys, src_comp, now)
+        except (AttributeError, TypeError, ValueError, IndexError):
+            st.garbage += 1
+
+    def _trim(self, now: float) -> None:
+        for q in self.status.arrivals.values():
+            while q and q[0] < now - RATE_WINDOW_S:
+                q.popleft()
+
+    def _on_heartbeat(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
+        st = self.status
+        if src_comp == AUTOPILOT_COMPID:
+            if st.sysid is None:
+                st.sysid = src_sys
+            st.ap_mode = int(msg.custom_mode)
+            st.ap_armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            st.ap_last_hb = now
+        elif src_comp == COMPANION_COMPID:
+            if st.sysid is None:
+                st.sysid = src_sys
+            st.companion_state = int(msg.custom_mode)
+            st.companion_last_hb = now
+
+    def _on_attitude(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
+        if src_comp != AUTOPILOT_COMPID:
+            return
+        roll = _finite(msg.roll)
+        if roll is not None:
+            self.status.roll = unwrap(self.status.roll, roll)
+
+    def _on_rc_channels(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
+        value = getattr(msg, f"chan{RC_CHANNEL_THROTTLE}_raw")
+        self.status.rc_throttle = int(value) if value not in (0, 65535) else None
+
+    def _on_servo_output_raw(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
+        if src_comp != AUTOPILOT_COMPID:
+            return
+        self.status.pwm = [int(getattr(msg, f"servo{i + 1}_raw")) for i in range(MOTOR_COUNT)]
+
+    def _on_actuator_control_target(self, msg: Any, src_sys: int, src_comp: int,
+                                    now: float) -> None:
+        if src_comp != AUTOPILOT_COMPID:
+            return
+        st = self.status
+        st.echo_state = int(msg.group_mlx)
+        st.echo_age_ms = _finite(msg.controls[4])
+        st.echo_time_usec = int(msg.time_usec)
+
+    def _on_set_actuator_control_target(self, msg: Any, src_sys: int, src_comp: int,
+                                        now: float) -> None:
+        # Only visible if the router forwards the companion's stream to the GCS.
+        if src_comp != COMPANION_COMPID or msg.group_mlx != ACTUATOR_GROUP:
+            return
+        st = self.status
+        st.frames_seen += 1
+        st.phi_ref = _finite(msg.controls[CONTROL_SLOT_PHI_REF])
+        st.phi = _finite(msg.controls[CONTROL_SLOT_PHI])
+        st.torque = _finite(msg.controls[CONTROL_SLOT_TORQUE])
+
+    def _on_named_value_float(self, msg: Any, src_sys: int, src_comp: int,
+                              now: float) -> None:
+        if src_comp != COMPANION_COMPID:
+            return
+        name = _clean_text(msg.name)
+        value = _finite(msg.value)
+        if not name or value is None:
+            self.status.garbage += 1
+            return
+        st = self.status
+        st.values[name] = value
+        low = name.lower()
+        if low in NVF_PHI:
+            st.phi = value
+        elif low in NVF_PHI_REF:
+            st.phi_ref = value
+        elif low in NVF_TORQUE:
+            st.torque = value
+        elif low in NVF_DROPPED:
+            st.dropped = value
+
+    def _on_statustext(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
+        text = _clean_text(msg.text)
+        if not text:
+            return
+        self.status.texts.append(Text(now, src_comp, int(msg.severity), text))
+        if src_comp == AUTOPILOT_COMPID and text.startswith(TEXT_STREAM_LOST):
+            self.status.stream_lost_events += 1
+
+    # -- derived ---------------------------------------------------------------------------
+    def rate(self, key: str) -> float:
+        q = self.status.arrivals.get(key)
+        if not q or len(q) < 2:
+            return 0.0
+        span = q[-1] - q[0]
+        return (len(q) - 1) / span if span > 0 else 0.0
+
+    def rates(self) -> dict[str, float]:
+        return {k: self.rate(k) for k in sorted(self.status.arrivals)}
+
+
+# --- formatting -----------------------------------------------------------------------------
+def _deg(rad: float | None, width: int = 8) -> str:
+    return f"{math.degrees(rad):{width}.1f}°" if rad is not None else " " * (width - 1) + "?°"
+
+
+def _age(last: float | None, now: float) -> str:
+    if last is None:
+        return "never"
+    age = now - last
+    return f"{age:.1f} s ago" + (" LOST" if age > LINK_TIMEOUT_S else "")
+
+
+def _source(compid: int) -> str:
+    return {AUTOPILOT_COMPID: "AP", COMPANION_COMPID: "companion"}.get(compid, f"c{compid}")
+
+
+def format_status(model: StatusModel, now: float) -> list[str]:
+    """The status screen as plain lines (no colour, no cursor codes)."""
+    st = model.status
+    armed = {None: "?", True: "ARMED", False: "disarmed"}[st.ap_armed]
+    regime = "" if st.ap_mode is None else f" ({regime_of_mode(st.ap_mode).name})"
+    lines = [
+        f"BiMPPI  sysid {st.sysid if st.sysid is not None else '?'}",
+        f"autopilot  {mode_name(st.ap_mode)}{regime}  {armed}"
+        f"   heartbeat {_age(st.ap_last_hb, now)}",
+        f"companion  {companion_state_name(st.companion_state)}"
+        f"   heartbeat {_age(st.companion_last_hb, now)}",
+    ]
+    roll = st.phi if st.phi is not None else st.roll
+    error = roll - st.phi_ref if roll is not None and st.phi_ref is not None else None
+    lines.append(f"roll {_deg(roll)}   ref {_deg(st.phi_ref)}   error {_deg(error)}"
+                 + (f"   torque {st.torque:6.3f} N·m" if st.torque is not None else ""))
+    if st.rc_throttle is not None:
+        frac = throttle_fraction(st.rc_throttle)
+        lines.append(f"collective  RC{RC_CHANNEL_THROTTLE} {st.rc_throttle}  {frac * 100:5.1f} %"
+                     f"  (HOLD PWM {hold_pwm(st.rc_throttle)})")
+    else:
+        lines.append("collective  ?")
+    lines.append("PWM  " + "  ".join(f"out{i + 1} {p if p is not None else '?':>4}"
+                                     for i, p in enumerate(st.pwm)))
+    if st.echo_state is not None:
+        try:
+            echo = EchoState(st.echo_state).name
+        except ValueError:
+            echo = f"group {st.echo_state}"
+        age = f"{st.echo_age_ms:.0f} ms" if st.echo_age_ms is not None else "?"
+        lines.append(f"stream  {echo}   frame age {age}")
+    else:
+        lines.append("stream  ? (no ACTUATOR_CONTROL_TARGET echo yet)")
+    dropped = f"{st.dropped:.0f}" if st.dropped is not None else "?"
+    lines.append(f"dropped frames {dropped}   stream-lost events {st.stream_lost_events}"
+                 f"   unusable messages {st.garbage}")
+    rates = model.rates()
+    shown = [f"{k} {v:.0f}/s" for k, v in rates.items() if v > 0]
+    lines.append("rates  " + ("  ".join(shown) if shown else "none"))
+    if st.values:
+        lines.append("companion values  " + "  ".join(f"{k}={v:.4g}"
+                                                      for k, v in sorted(st.values.items())))
+    lines.append("messages:")
+    lines.extend(f"  {_age(t.t, now):>10}  {_source(t.compid):>9}  {t.text}"
+                 for t in st.texts)
+    return lines
+
+
+def status_line(model: StatusModel, now: float) -> str:
+    """One line for MAVProxy's console / a compact terminal."""
+    st = model.status
+    roll = st.phi if st.phi is not None else st.roll
+    error = roll - st.phi_ref if roll is not None and st.phi_ref is not None else None
+    pwm = "/".join(str(p) if p is not None else "?" for p in st.pwm)
+    echo = "?"
+    if st.echo_state is not None:
+        echo = {0: "off", 1: "ACTIVE", 2: "HOLD"}.get(st.echo_state, str(st.echo_state))
+    return (f"BiMPPI {mode_name(st.ap_mode)} node:{companion_state_name(st.companion_state)} "
+            f"roll {_deg(roll, 1).strip()} ref {_deg(st.phi_ref, 1).strip()} "
+            f"err {_deg(error, 1).strip()} pwm {pwm} stream {echo}")
+
+
+def texts_from(items: Iterable[Text], compid: int) -> list[Text]:
+    return [t for t in items if t.compid == compid]
