@@ -280,7 +280,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         except PlotUnavailableError as exc:
             warnings.append(f"no figures: {exc}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    doc = to_json_ready(metrics, {"log": str(log), "tlog": str(tlog_path) if tlog else None,
+    doc = to_json_ready(metrics, {"log": str(log), "tlog_path": str(tlog_path) if tlog else None,
                                   "figures": figures})
     (out_dir / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     for w in warnings:
