@@ -10,7 +10,7 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 from ..protocol import COMPANION_COMPID, DEFAULT_GCS_SYSID, PLAN_NAMES
 from .commands import (
@@ -59,6 +59,9 @@ def _connection_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--url", default=os.environ.get("BIMPPI_GCS_URL", DEFAULT_URL),
                    help="MAVLink URL of the companion's GCS port (default %(default)s; "
                         "env BIMPPI_GCS_URL)")
+    g.add_argument("--telemetry-url", action="append", default=[], metavar="URL",
+                   help="extra read-only link merged into the view (e.g. the autopilot's "
+                        "telemetry port when the companion does not forward it); repeatable")
     g.add_argument("--sysid", type=_sysid, default=DEFAULT_GCS_SYSID,
                    help="this ground station's MAVLink sysid (default %(default)s); the "
                         "companion obeys only its configured GCS sysid")
@@ -158,12 +161,12 @@ def _open(args: argparse.Namespace) -> Any:
     from .connection import GcsConnection
 
     key = load_key(args.signing_key) if args.signing_key else None
-    conn = GcsConnection(args.url, args.sysid, key)
+    conn = GcsConnection(args.url, args.sysid, key, telemetry_urls=args.telemetry_url)
     conn.target_sysid = args.target_system
     return conn
 
 
-def _send(args: argparse.Namespace, build: Any, out: TextIO = sys.stdout) -> int:
+def _send(args: argparse.Namespace, build: Any) -> int:
     try:
         command: Command = build()
     except ArgumentError as exc:
@@ -180,7 +183,8 @@ def _send(args: argparse.Namespace, build: Any, out: TextIO = sys.stdout) -> int
                  f"within {args.wait:g} s")
             return ExitCode.NO_COMPANION
         verdict = conn.run_command(command, args.timeout)
-    print(verdict.summary, file=out if verdict.exit_code == ExitCode.ACCEPTED else sys.stderr)
+    print(verdict.summary,
+          file=sys.stdout if verdict.exit_code == ExitCode.ACCEPTED else sys.stderr)
     return verdict.exit_code
 
 

@@ -8,8 +8,9 @@ companion listening with `udpin` learns where to answer.
 from __future__ import annotations
 
 import os
+import select
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its dialect: MAVLink 2 only
@@ -23,17 +24,18 @@ from ..protocol import (
     MAV_AUTOPILOT_INVALID,
     MAV_TYPE_GCS,
 )
-from .commands import Command, Text, Verdict, interpret_ack, pick_reason
+from .commands import Command, Verdict
+from .tracker import AckTracker
 
 DEFAULT_URL = "udpout:127.0.0.1:14550"
 HEARTBEAT_PERIOD_S = 1.0
-REASON_GRACE_S = 0.5  # after a refusal, how long to wait for the STATUSTEXT that explains it
 
 
 class GcsConnection:
     def __init__(self, url: str = DEFAULT_URL, sysid: int = DEFAULT_GCS_SYSID,
                  signing_key: bytes | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 telemetry_urls: Sequence[str] = ()) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"--sysid: must be 1..255, got {sysid}")
         self.url = url
@@ -43,6 +45,14 @@ class GcsConnection:
             url, source_system=sysid, source_component=GCS_COMPID, dialect="ardupilotmega",
             autoreconnect=True)
         self.conn.mav.robust_parsing = True
+        # Read-only extra links (the autopilot's telemetry port, a router or MAVProxy --out):
+        # merged into what recv() returns; commands always go on `url`.
+        self.extra: list[Any] = [
+            mavutil.mavlink_connection(u, source_system=sysid, source_component=GCS_COMPID,
+                                       dialect="ardupilotmega", autoreconnect=True)
+            for u in telemetry_urls]
+        for c in self.extra:
+            c.mav.robust_parsing = True
         if signing_key is not None:
             # Sign everything we send. Telemetry from the vehicle may come unsigned (the
             # autopilot link often is): accept it; the companion is the one that checks.
@@ -51,8 +61,13 @@ class GcsConnection:
         self._last_hb = -1e9
         self.target_sysid: int | None = None
 
+    @property
+    def links(self) -> list[Any]:
+        return [self.conn, *self.extra]
+
     def close(self) -> None:
-        self.conn.close()
+        for c in self.links:
+            c.close()
 
     def __enter__(self) -> GcsConnection:
         return self
@@ -65,7 +80,8 @@ class GcsConnection:
         now = self.clock()
         if now - self._last_hb >= HEARTBEAT_PERIOD_S:
             self._last_hb = now
-            self.conn.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            for c in self.links:
+                c.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
     def send_command(self, command: Command, target_sysid: int, confirmation: int = 0) -> None:
         self.conn.mav.command_long_send(target_sysid, COMPANION_COMPID, command.command,
@@ -75,8 +91,21 @@ class GcsConnection:
     def recv(self, timeout: float) -> Any | None:
         """One message (or None after `timeout` s), keeping our HEARTBEAT going."""
         self.heartbeat_if_due()
-        return self.conn.recv_match(blocking=True, timeout=max(0.0, min(timeout,
-                                                                        HEARTBEAT_PERIOD_S)))
+        timeout = max(0.0, min(timeout, HEARTBEAT_PERIOD_S))
+        if not self.extra:
+            return self.conn.recv_match(blocking=True, timeout=timeout)
+        for _ in range(2):
+            for c in self.links:
+                msg = c.recv_match(blocking=False)
+                if msg is not None:
+                    return msg
+            fds = [c.fd for c in self.links if getattr(c, "fd", None) is not None]
+            if not fds:
+                time.sleep(timeout)
+            else:
+                select.select(fds, [], [], timeout)
+            timeout = 0.0
+        return None
 
     def wait_companion(self, timeout: float, sink: Callable[[Any, float], None] | None = None
                        ) -> int | None:
@@ -95,51 +124,20 @@ class GcsConnection:
         return None
 
     def run_command(self, command: Command, timeout: float = 3.0,
-                    on_text: Callable[[Text], None] | None = None) -> Verdict:
+                    sink: Callable[[Any, float], None] | None = None) -> Verdict:
         """Send `command` to the companion and wait for its COMMAND_ACK (and, on refusal,
         for the STATUSTEXT that gives the reason)."""
         if self.target_sysid is None:
             raise RuntimeError("no companion yet: call wait_companion first")
-        target = self.target_sysid
-        texts: list[Text] = []
-        self.send_command(command, target)
-        deadline = self.clock() + timeout
-        result: int | None = None
-        while (left := deadline - self.clock()) > 0:
-            msg = self.recv(left)
-            if msg is None:
-                continue
-            kind = msg.get_type()
-            if msg.get_srcSystem() != target:
-                continue
-            if kind == "STATUSTEXT":
-                text = Text(self.clock(), msg.get_srcComponent(), msg.severity,
-                            str(msg.text).split("\x00", 1)[0])
-                texts.append(text)
-                if on_text is not None:
-                    on_text(text)
-            elif (kind == "COMMAND_ACK" and msg.get_srcComponent() == COMPANION_COMPID
-                  and msg.command == command.command and _for_us(msg, self.sysid)):
-                if msg.result == 5:  # IN_PROGRESS: a final ACK follows
-                    continue
-                result = int(msg.result)
-                break
-        if result is not None and result != 0 and not pick_reason(texts, COMPANION_COMPID):
-            grace = self.clock() + REASON_GRACE_S
-            while (left := grace - self.clock()) > 0:
-                msg = self.recv(left)
-                if (msg is not None and msg.get_type() == "STATUSTEXT"
-                        and msg.get_srcSystem() == target
-                        and msg.get_srcComponent() == COMPANION_COMPID):
-                    texts.append(Text(self.clock(), COMPANION_COMPID, msg.severity,
-                                      str(msg.text).split("\x00", 1)[0]))
-                    break
-        reason = pick_reason(texts, COMPANION_COMPID) if result not in (None, 0) else None
-        return interpret_ack(command, result, reason)
-
-
-def _for_us(ack: Any, sysid: int) -> bool:
-    """COMMAND_ACK's target fields are MAVLink 2 extensions: 0 means 'not filled in'."""
-    target_system = getattr(ack, "target_system", 0) or 0
-    target_component = getattr(ack, "target_component", 0) or 0
-    return target_system in (0, sysid) and target_component in (0, GCS_COMPID)
+        self.send_command(command, self.target_sysid)
+        tracker = AckTracker(command, self.target_sysid, self.sysid, self.clock(), timeout)
+        while (verdict := tracker.poll(self.clock())) is None:
+            until = (tracker.deadline if tracker.result_at is None
+                     else tracker.result_at + tracker.grace)
+            left = until - self.clock()
+            msg = self.recv(max(left, 0.0))
+            if msg is not None:
+                if sink is not None:
+                    sink(msg, self.clock())
+                tracker.feed(msg, self.clock())
+        return verdict

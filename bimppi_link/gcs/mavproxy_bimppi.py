@@ -1,0 +1,207 @@
+"""MAVProxy module `bimppi`: the ground-station commands inside MAVProxy, plus a status line.
+
+Load it with either
+
+    module load bimppi_link.gcs.mavproxy_bimppi      (works as soon as bimppi-link is installed)
+    module load bimppi                               (after `bimppi gcs mavproxy-shim`)
+
+Commands (same words and checks as `bimppi gcs`):
+
+    bimppi status                       full status screen, once
+    bimppi mode N|R|I
+    bimppi inspect full|top-bottom|bottom-top --rate DEG_S [--direction +1|-1]
+    bimppi abort
+    bimppi signing FILE                 sign everything sent on every link with this key
+    bimppi report LOG [--out DIR]       the flight report (metrics table; figures to DIR)
+    bimppi set [NAME [VALUE]]           settings: timeout, statusperiod, verbose
+
+Commands go to (S, 191) as COMMAND_LONG from (MAVProxy's source_system, 190). The answer
+is printed when the companion's COMMAND_ACK arrives (`bimppi: mode I: ACCEPTED`), or after
+`timeout` seconds. MAVProxy itself is imported only here, never by the rest of bimppi_link.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from MAVProxy.modules.lib import mp_module, mp_settings
+
+from ..protocol import COMPANION_COMPID, GCS_COMPID
+from .commands import ArgumentError, Command, ExitCode, command_from_words
+from .keys import SigningKeyError, load_key
+from .status import StatusModel, format_status, status_line
+from .tracker import AckTracker
+
+USAGE = ("usage: bimppi <status|mode N|R|I|inspect PLAN --rate DEG_S [--direction +1|-1]|"
+         "abort|signing FILE|report LOG [--out DIR]|set [NAME [VALUE]]>")
+PREFIX = "bimppi:"
+
+
+class BimppiModule(mp_module.MPModule):
+    def __init__(self, mpstate: Any) -> None:
+        # multi_vehicle: MAVProxy passes other components' HEARTBEATs (the companion's,
+        # compid 191) only to modules that say so; we filter on the vehicle sysid ourselves.
+        super().__init__(mpstate, "bimppi", "BiMPPI pipe-inspection ground station",
+                         public=True, multi_vehicle=True)
+        self.bimppi_settings = mp_settings.MPSettings([
+            ("timeout", float, 3.0),  # s to wait for the COMMAND_ACK
+            ("statusperiod", float, 0.0),  # s between printed status lines; 0 = off
+            ("verbose", bool, False),
+        ])
+        self.model = StatusModel()
+        self.pending: list[tuple[Command, float]] = []  # waiting for the companion's sysid
+        self.trackers: list[AckTracker] = []
+        self.last_status_print = 0.0
+        self.last_console = 0.0
+        self.verdicts: list[Any] = []  # every finished command, newest last (for scripts)
+        self.add_command("bimppi", self.cmd_bimppi, "BiMPPI ground station",
+                         ["status", "mode <N|R|I>", "inspect <full|top-bottom|bottom-top>",
+                          "abort", "signing (FILENAME)", "report (FILENAME)",
+                          "set (BIMPPISETTING)"])
+
+    # -- commands --------------------------------------------------------------------------
+    def cmd_bimppi(self, args: list[str]) -> None:
+        if not args or args[0] in ("help", "-h", "--help"):
+            print(USAGE)
+            return
+        verb = args[0].lower()
+        if verb == "status":
+            print("\n".join(format_status(self.model, time.monotonic())))
+        elif verb == "set":
+            self.bimppi_settings.command(args[1:])
+        elif verb == "signing":
+            self.cmd_signing(args[1:])
+        elif verb == "report":
+            self.cmd_report(args[1:])
+        else:
+            try:
+                command = command_from_words(args)
+            except ArgumentError as exc:
+                print(f"{PREFIX} {exc}")
+                return
+            self.submit(command)
+
+    def submit(self, command: Command) -> None:
+        now = time.monotonic()
+        target = self.model.status.sysid if self.model.status.companion_last_hb else None
+        if target is None:
+            print(f"{PREFIX} {command.label}: waiting for the companion's HEARTBEAT")
+            self.pending.append((command, now))
+            return
+        self.send(command, target, now)
+
+    def send(self, command: Command, target: int, now: float) -> None:
+        master = self.master
+        if master is None:
+            print(f"{PREFIX} no link")
+            return
+        mav = master.mav
+        # MAVProxy speaks as (source_system, source_component=230); the contract's GCS
+        # component is 190. Same encoder (so signing and sequence numbers still apply).
+        saved = mav.srcComponent
+        mav.srcComponent = GCS_COMPID
+        try:
+            mav.command_long_send(target, COMPANION_COMPID, command.command, 0,
+                                  *command.params)
+        finally:
+            mav.srcComponent = saved
+        if self.bimppi_settings.verbose:
+            print(f"{PREFIX} sent {command.label} to {target}:{COMPANION_COMPID}")
+        self.trackers.append(AckTracker(command, target, mav.srcSystem, now,
+                                        self.bimppi_settings.timeout))
+
+    def cmd_signing(self, args: list[str]) -> None:
+        if len(args) != 1:
+            print(f"{PREFIX} usage: bimppi signing FILE")
+            return
+        try:
+            key = load_key(args[0])
+        except SigningKeyError as exc:
+            print(f"{PREFIX} {exc}")
+            return
+        for link in self.mpstate.mav_master:
+            link.setup_signing(key, sign_outgoing=True,
+                               allow_unsigned_callback=lambda _mav, _msgid: True)
+        print(f"{PREFIX} signing on ({len(self.mpstate.mav_master)} link(s))")
+
+    def cmd_report(self, args: list[str]) -> None:
+        from pathlib import Path
+
+        from .report import LogError, compute_metrics, metrics_table, read_csv, render_table
+
+        if not args:
+            print(f"{PREFIX} usage: bimppi report LOG [--out DIR]")
+            return
+        try:
+            samples = read_csv(args[0])
+        except LogError as exc:
+            print(f"{PREFIX} {exc}")
+            return
+        print(render_table(metrics_table(compute_metrics(samples))))
+        if "--out" in args[1:] and args.index("--out") + 1 < len(args):
+            from .plots import PlotUnavailableError, write_figures
+
+            try:
+                for p in write_figures(samples, Path(args[args.index("--out") + 1])):
+                    print(f"figure: {p}")
+            except PlotUnavailableError as exc:
+                print(f"{PREFIX} {exc}")
+
+    # -- MAVProxy hooks --------------------------------------------------------------------
+    def mavlink_packet(self, m: Any) -> None:
+        now = time.monotonic()
+        wanted = self.settings.target_system
+        if wanted and m.get_srcSystem() != wanted:
+            return
+        self.model.feed(m, now)
+        for tracker in self.trackers:
+            tracker.feed(m, now)
+        self._finish(now)
+
+    def idle_task(self) -> None:
+        now = time.monotonic()
+        st = self.model.status
+        if self.pending and st.companion_last_hb is not None and st.sysid is not None:
+            pending, self.pending = self.pending, []
+            for command, _queued in pending:
+                self.send(command, st.sysid, now)
+        for command, queued in list(self.pending):
+            if now - queued > self.bimppi_settings.timeout + 5.0:
+                self.pending.remove((command, queued))
+                self._report(command.label, ExitCode.NO_COMPANION,
+                             f"{command.label}: no HEARTBEAT from the companion "
+                             f"(compid {COMPANION_COMPID})")
+        for tracker in self.trackers:
+            tracker.poll(now)
+        self._finish(now)
+        if now - self.last_console >= 0.5:
+            self.last_console = now
+            self.console.set_status("bimppi", status_line(self.model, now), row=6)
+        period = self.bimppi_settings.statusperiod
+        if period > 0 and now - self.last_status_print >= period:
+            self.last_status_print = now
+            print(status_line(self.model, now))
+
+    def _finish(self, now: float) -> None:
+        done = [t for t in self.trackers if t.done]
+        if not done:
+            return
+        self.trackers = [t for t in self.trackers if not t.done]
+        for t in done:
+            assert t.verdict is not None
+            self._report(t.command.label, t.verdict.exit_code, t.verdict.summary)
+
+    def _report(self, label: str, code: ExitCode, summary: str) -> None:
+        self.verdicts.append((label, code, summary))
+        print(f"{PREFIX} {summary}")
+
+    def unload(self) -> None:
+        self.remove_command("bimppi")
+        super().unload()
+
+
+def init(mpstate: Any) -> BimppiModule:
+    """MAVProxy's module factory."""
+    return BimppiModule(mpstate)
+
