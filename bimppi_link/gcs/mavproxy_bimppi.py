@@ -36,6 +36,7 @@ from .tracker import AckTracker
 USAGE = ("usage: bimppi <status|mode N|R|I|inspect PLAN --rate DEG_S [--direction +1|-1]|"
          "abort|signing FILE|report LOG [--out DIR]|set [NAME [VALUE]]>")
 PREFIX = "bimppi:"
+NO_COMPANION_EXTRA_S = 5.0  # a queued command waits timeout + this for a companion
 
 
 class BimppiModule(mp_module.MPModule):
@@ -50,8 +51,8 @@ class BimppiModule(mp_module.MPModule):
             ("verbose", bool, False),
         ])
         self.model = StatusModel()
-        self.pending: list[tuple[Command, float]] = []  # waiting for the companion's sysid
-        self.trackers: list[AckTracker] = []
+        self.pending: list[tuple[Command, float]] = []  # queued, with the time asked
+        self.active: AckTracker | None = None  # the one command in flight
         self.last_status_print = 0.0
         self.last_console = 0.0
         self.verdicts: list[Any] = []  # every finished command, newest last (for scripts)
@@ -83,13 +84,27 @@ class BimppiModule(mp_module.MPModule):
             self.submit(command)
 
     def submit(self, command: Command) -> None:
+        """Queue a command. One is in flight at a time: COMMAND_ACK names only the command
+        id, so two DO_SET_MODEs in flight could not be told apart."""
         now = time.monotonic()
-        target = self.model.status.sysid if self.model.status.companion_last_hb else None
-        if target is None:
+        if self.model.status.companion_last_hb is None:
             print(f"{PREFIX} {command.label}: waiting for the companion's HEARTBEAT")
-            self.pending.append((command, now))
-            return
-        self.send(command, target, now)
+        self.pending.append((command, now))
+        self._pump(now)
+
+    def _pump(self, now: float) -> None:
+        st = self.model.status
+        while self.active is None and self.pending and st.companion_last_hb is not None \
+                and st.sysid is not None:
+            command, _queued = self.pending.pop(0)
+            self.send(command, st.sysid, now)
+        if st.companion_last_hb is None:
+            for command, queued in list(self.pending):
+                if now - queued > self.bimppi_settings.timeout + NO_COMPANION_EXTRA_S:
+                    self.pending.remove((command, queued))
+                    self._report(command.label, ExitCode.NO_COMPANION,
+                                 f"{command.label}: no HEARTBEAT from the companion "
+                                 f"(compid {COMPANION_COMPID})")
 
     def send(self, command: Command, target: int, now: float) -> None:
         master = self.master
@@ -108,8 +123,8 @@ class BimppiModule(mp_module.MPModule):
             mav.srcComponent = saved
         if self.bimppi_settings.verbose:
             print(f"{PREFIX} sent {command.label} to {target}:{COMPANION_COMPID}")
-        self.trackers.append(AckTracker(command, target, mav.srcSystem, now,
-                                        self.bimppi_settings.timeout))
+        self.active = AckTracker(command, target, mav.srcSystem, now,
+                                 self.bimppi_settings.timeout)
 
     def cmd_signing(self, args: list[str]) -> None:
         if len(args) != 1:
@@ -155,25 +170,14 @@ class BimppiModule(mp_module.MPModule):
         if wanted and m.get_srcSystem() != wanted:
             return
         self.model.feed(m, now)
-        for tracker in self.trackers:
-            tracker.feed(m, now)
+        if self.active is not None:
+            self.active.feed(m, now)
         self._finish(now)
 
     def idle_task(self) -> None:
         now = time.monotonic()
-        st = self.model.status
-        if self.pending and st.companion_last_hb is not None and st.sysid is not None:
-            pending, self.pending = self.pending, []
-            for command, _queued in pending:
-                self.send(command, st.sysid, now)
-        for command, queued in list(self.pending):
-            if now - queued > self.bimppi_settings.timeout + 5.0:
-                self.pending.remove((command, queued))
-                self._report(command.label, ExitCode.NO_COMPANION,
-                             f"{command.label}: no HEARTBEAT from the companion "
-                             f"(compid {COMPANION_COMPID})")
-        for tracker in self.trackers:
-            tracker.poll(now)
+        if self.active is not None:
+            self.active.poll(now)
         self._finish(now)
         if now - self.last_console >= 0.5:
             self.last_console = now
@@ -184,13 +188,10 @@ class BimppiModule(mp_module.MPModule):
             print(status_line(self.model, now))
 
     def _finish(self, now: float) -> None:
-        done = [t for t in self.trackers if t.done]
-        if not done:
-            return
-        self.trackers = [t for t in self.trackers if not t.done]
-        for t in done:
-            assert t.verdict is not None
-            self._report(t.command.label, t.verdict.exit_code, t.verdict.summary)
+        if self.active is not None and self.active.verdict is not None:
+            done, self.active = self.active, None
+            self._report(done.command.label, done.verdict.exit_code, done.verdict.summary)
+        self._pump(now)
 
     def _report(self, label: str, code: ExitCode, summary: str) -> None:
         self.verdicts.append((label, code, summary))

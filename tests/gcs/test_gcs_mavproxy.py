@@ -1,0 +1,78 @@
+"""The MAVProxy module: the real mavproxy.py, non-interactive, against a stand-in companion
+(the end-to-end run against `bimppi link` + SITL is in test_gcs_e2e.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from bimppi_link.gcs.keys import keygen, load_key
+from bimppi_link.protocol import MAV_CMD_DO_SET_MODE, MAV_RESULT_DENIED
+
+from .mavproxy_run import require_mavproxy, run_mavproxy
+from .responder import FakeCompanion
+
+pytestmark = pytest.mark.usefixtures("_mavproxy")
+
+
+@pytest.fixture
+def _mavproxy() -> None:
+    require_mavproxy()
+
+
+def refuse_inspect(msg: Any) -> tuple[int | None, str | None]:
+    if msg.command == MAV_CMD_DO_SET_MODE and msg.param2 == 2:
+        return MAV_RESULT_DENIED, "mode I refused: not on the pipe"
+    return 0, None
+
+
+def test_commands_in_real_mavproxy(tmp_path: Path) -> None:
+    with FakeCompanion(refuse_inspect) as fake:
+        out = run_mavproxy(fake.url, ["bimppi mode R", "bimppi mode I",
+                                      "bimppi inspect top-bottom --rate 5 --direction -1",
+                                      "bimppi inspect full --rate 0", "bimppi abort",
+                                      "bimppi status"],
+                           ["bimppi: abort: ACCEPTED"], tmp_path)
+        received = list(fake.received)
+    assert "bimppi: mode R: ACCEPTED" in out, out
+    assert "bimppi: mode I: DENIED: mode I refused: not on the pipe" in out, out
+    assert "bimppi: inspect top-bottom 5 deg/s direction -1: ACCEPTED" in out, out
+    assert "bimppi: --rate: must be a finite number > 0" in out, out
+    assert [m.command for m in received] == [176, 176, 31010, 31011]
+    assert all((m.get_srcSystem(), m.get_srcComponent()) == (255, 190) for m in received)
+    plan = received[2]
+    assert (plan.param1, plan.param2, plan.param3) == (1, 5, -1)
+
+
+def test_signing_in_real_mavproxy(tmp_path: Path) -> None:
+    key_file = keygen(tmp_path / "link.key")
+    with FakeCompanion(key=load_key(key_file)) as fake:
+        out = run_mavproxy(fake.url, ["bimppi mode R"], ["bimppi: mode R: DENIED"], tmp_path)
+        assert "mode R: DENIED: unsigned command" in out, out
+        out = run_mavproxy(fake.url, [f"bimppi signing {key_file}", "bimppi mode R"],
+                           ["bimppi: mode R: ACCEPTED"], tmp_path)
+        assert "signing on" in out and "bimppi: mode R: ACCEPTED" in out, out
+        received = list(fake.received)
+    assert [getattr(m, "_signed", False) for m in received] == [False, True]
+    assert fake.regime == 1
+
+
+def test_no_companion_in_real_mavproxy(tmp_path: Path) -> None:
+    from .responder import free_udp_port
+
+    out = run_mavproxy(f"udpout:127.0.0.1:{free_udp_port()}",
+                       ["bimppi set timeout 0.5", "bimppi abort"],
+                       ["no HEARTBEAT from the companion"], tmp_path)
+    assert "bimppi: abort: no HEARTBEAT from the companion" in out, out
+
+
+def test_shim_makes_module_load_bimppi_work(tmp_path: Path) -> None:
+    from bimppi_link.cli import main
+
+    shim_dir = tmp_path / "shim"
+    shim_dir.mkdir()
+    assert main(["gcs", "mavproxy-shim", "--dir", str(shim_dir)]) == 0
+    text = (shim_dir / "mavproxy_bimppi.py").read_text()
+    assert "from bimppi_link.gcs.mavproxy_bimppi import init" in text
