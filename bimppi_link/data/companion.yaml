@@ -1,0 +1,42 @@
+# Shipped defaults of the companion daemon (`bimppi link`). A --config file names only what
+# it changes; CLI options override both. docs/companion.md explains each key.
+link:
+  autopilot_url: udpin:127.0.0.1:14551   # the autopilot (or mavlink-router) sends here
+  gcs_url: null                # null: GCS commands arrive on the autopilot link (router)
+  baud: 921600                 # serial links without a baud in the URL
+  sysid: null                  # null: learn S from the autopilot's HEARTBEAT
+  gcs_sysid: 255               # the only sysid whose commands are obeyed
+  signing_key_file: null       # path to the signing key; null: signing off
+  heartbeat_timeout_s: 3.0     # s: no autopilot HEARTBEAT -> link lost, re-request on return
+
+streams:
+  attitude_hz: 200             # Hz (50..400): one actuator frame per ATTITUDE sample
+  rc_channels_hz: 10           # Hz
+  servo_output_hz: 10          # Hz: SERVO_OUTPUT_RAW and the ACTUATOR_CONTROL_TARGET echo
+  check_s: 2.0                 # s: a requested stream silent this long is requested again
+  stale_ms: 50                 # ms: no attitude this long -> reported stale
+
+autopilot:
+  inspect_timeout_ms: 100      # ms: the autopilot's INSP_TMO_MS
+  normal_mode: 0               # STABILIZE: the stock mode handed back to on leaving I to N
+
+guards:
+  landing_tolerance_deg: 15    # deg: roll within this of top/bottom = landed on the pipe
+  end_tolerance_deg: 5         # deg: roll within this of the end angle = arrived
+  static_rate_deg_s: 3         # deg/s: |roll rate| below this = static ...
+  static_time_s: 0.5           # s: ... for this long
+  mode_retry_s: 0.5            # s: resend DO_SET_MODE to the autopilot this often
+  mode_timeout_s: 3.0          # s: give up waiting for the autopilot's mode change
+  settle_timeout_s: 5.0        # s: reach the end angle this long after the reference did
+
+logs:
+  dir: null                    # null: no files, stderr only
+  tlog: true                   # .tlog of the autopilot link
+  max_file_mb: 64              # MB: rotate above this
+  min_free_mb: 200             # MB: delete our oldest logs below this free, then stop logging
+  keep_files: 50               # files of each kind kept
+  stats_log_period_s: 10       # s: loop statistics to stderr
+
+vehicle_config: null           # null: the shipped paper vehicle; or a path / shipped name
+controller: null               # null: the vehicle config's controller.kind
+state_file: null               # null: <logs.dir>/state.json

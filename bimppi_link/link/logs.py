@@ -1,0 +1,235 @@
+"""The companion's files: a per-sample CSV, a 1 Hz statistics CSV, the link's .tlog, and
+stderr logging fit for journald. Rotation by size, a free-space floor, and a flush every
+second, so a crash loses at most the last second.
+
+The sample CSV format is an interface (`bimppi gcs report` reads it); docs/companion.md
+describes every column. Do not change it without changing the reader.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import IO, Any, ClassVar
+
+SAMPLE_HEADER = ("t_s,phi_rad,phi_ref_rad,error_rad,phi_dot_rad_s,torque_demand_nm,torque_nm,"
+                 "f1_n,f2_n,f3_n,f4_n,pwm1,pwm2,pwm3,pwm4,push_n,saturated,fault,"
+                 "sample_age_ms,compute_us,state")
+SAMPLE_COLUMNS = tuple(SAMPLE_HEADER.split(","))
+_ROW = ("%.3f,%.6f,%.6f,%.6f,%.6f,%.5f,%.5f,%.4f,%.4f,%.4f,%.4f,%d,%d,%d,%d,%.3f,%d,%d,"
+        "%.3f,%.1f,%s\n")
+_IDLE_ROW = "%.3f,%.6f,nan,nan,%.6f,nan,nan,nan,nan,nan,nan,,,,,nan,0,0,%.3f,nan,%s\n"
+
+STATS_HEADER = ("wall_s,t_s,state,samples,rate_hz,missed,frames_sent,age_mean_ms,age_max_ms,"
+                "compute_mean_us,compute_max_us,bad_samples,garbage")
+
+log = logging.getLogger("bimppi.link")
+
+
+def under_systemd() -> bool:
+    return bool(os.environ.get("INVOCATION_ID") or os.environ.get("JOURNAL_STREAM")
+                or os.environ.get("NOTIFY_SOCKET"))
+
+
+class _JournalFormatter(logging.Formatter):
+    """`<N>message`: journald reads the priority prefix and adds its own timestamp."""
+
+    PRIORITY: ClassVar[dict[int, int]] = {logging.DEBUG: 7, logging.INFO: 6,
+                                          logging.WARNING: 4, logging.ERROR: 3,
+                                          logging.CRITICAL: 2}
+
+    def format(self, record: logging.LogRecord) -> str:
+        prio = self.PRIORITY.get(record.levelno, 6)
+        return f"<{prio}>{record.getMessage()}"
+
+
+def setup_stderr_logging(verbose: bool = False) -> None:
+    root = logging.getLogger("bimppi")
+    root.handlers.clear()
+    handler = logging.StreamHandler(sys.stderr)
+    if under_systemd():
+        handler.setFormatter(_JournalFormatter())
+    else:
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s",
+                                               "%H:%M:%S"))
+    root.addHandler(handler)
+    root.setLevel(logging.DEBUG if verbose else logging.INFO)
+    root.propagate = False
+
+
+class RotatingFile:
+    """One kind of log file (`prefix-YYYYmmdd-HHMMSS-N.ext`) with size rotation, a count
+    limit and a free-space floor. Writes are buffered; `flush()` once a second."""
+
+    def __init__(self, directory: Path, prefix: str, ext: str, header: str | None,
+                 max_bytes: int, keep: int, min_free_bytes: int, binary: bool = False) -> None:
+        self.dir = directory
+        self.prefix, self.ext, self.header = prefix, ext, header
+        self.max_bytes, self.keep, self.min_free = max_bytes, keep, min_free_bytes
+        self.binary = binary
+        self.file: IO[Any] | None = None
+        self.path: Path | None = None
+        self.suspended = False  # out of disk: not writing until space returns
+        self._serial = 0
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.open_new()
+
+    def _files(self) -> list[Path]:
+        return sorted(self.dir.glob(f"{self.prefix}-*.{self.ext}"), key=lambda p: p.stat().st_mtime)
+
+    def open_new(self) -> None:
+        self.close()
+        if not self._ensure_space():
+            return
+        self._serial += 1
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.path = self.dir / f"{self.prefix}-{stamp}-{os.getpid()}-{self._serial}.{self.ext}"
+        self.file = open(self.path, "wb" if self.binary else "w",  # noqa: SIM115
+                         buffering=1 << 16, **({} if self.binary else {"encoding": "utf-8",
+                                                                         "newline": "\n"}))
+        if self.header is not None:
+            self.file.write(self.header + "\n")
+        self._prune()
+
+    def _prune(self) -> None:
+        files = self._files()
+        for old in files[:max(len(files) - self.keep, 0)]:
+            if old != self.path:
+                old.unlink(missing_ok=True)
+
+    def _ensure_space(self) -> bool:
+        """Delete our oldest files while below the floor; False if still below."""
+        while shutil.disk_usage(self.dir).free < self.min_free:
+            files = [f for f in self._files() if f != self.path]
+            if not files:
+                if not self.suspended:
+                    log.error("log dir %s below %d MB free: %s logging suspended", self.dir,
+                              self.min_free >> 20, self.prefix)
+                self.suspended = True
+                return False
+            files[0].unlink(missing_ok=True)
+        if self.suspended:
+            log.warning("free space back: %s logging resumed", self.prefix)
+        self.suspended = False
+        return True
+
+    def write(self, data: Any) -> None:
+        if self.file is not None:
+            self.file.write(data)
+
+    def flush(self) -> None:
+        """Once a second: flush to the OS, fsync, rotate or suspend as needed."""
+        if self.file is None:
+            if self.suspended and self._ensure_space():
+                self.open_new()
+            return
+        self.file.flush()
+        with contextlib.suppress(OSError):
+            os.fsync(self.file.fileno())
+        if self.file.tell() >= self.max_bytes or not self._ensure_space():
+            self.open_new()
+
+    def close(self) -> None:
+        if self.file is not None:
+            try:
+                self.file.flush()
+                self.file.close()
+            except OSError:
+                pass
+            self.file = None
+
+
+class Logs:
+    """All the companion's files; every method is a no-op without a log directory."""
+
+    def __init__(self, settings: Any) -> None:
+        self.enabled = settings.dir is not None
+        self.samples: RotatingFile | None = None
+        self.stats: RotatingFile | None = None
+        self.tlog: RotatingFile | None = None
+        if not self.enabled:
+            return
+        d = Path(settings.dir)
+        mb = 1 << 20
+        common = {"max_bytes": int(settings.max_file_mb * mb), "keep": settings.keep_files,
+                  "min_free_bytes": int(settings.min_free_mb * mb)}
+        self.samples = RotatingFile(d, "samples", "csv", SAMPLE_HEADER, **common)
+        self.stats = RotatingFile(d, "stats", "csv", STATS_HEADER, **common)
+        if settings.tlog:
+            self.tlog = RotatingFile(d, "link", "tlog", None, binary=True, **common)
+
+    def sample(self, t: float, phi: float, ref: float, phi_dot: float, demand: float,
+               torque: float, forces: tuple[float, ...], pwm: tuple[int, ...], push: float,
+               saturated: bool, fault: bool, age_ms: float, compute_us: float,
+               state: str) -> None:
+        f = self.samples
+        if f is None or f.file is None:
+            return
+        f.file.write(_ROW % (t, phi, ref, phi - ref, phi_dot, demand, torque, forces[0],
+                             forces[1], forces[2], forces[3], pwm[0], pwm[1], pwm[2], pwm[3],
+                             push, saturated, fault, age_ms, compute_us, state))
+
+    def idle_sample(self, t: float, phi: float, phi_dot: float, age_ms: float,
+                    state: str) -> None:
+        f = self.samples
+        if f is None or f.file is None:
+            return
+        f.file.write(_IDLE_ROW % (t, phi, phi_dot, age_ms, state))
+
+    def stats_row(self, row: str) -> None:
+        if self.stats is not None:
+            self.stats.write(row + "\n")
+
+    def tlog_file(self) -> Any:
+        """A file-like object for pymavlink's `logfile` (timestamped .tlog records)."""
+        return _TlogProxy(self.tlog) if self.tlog is not None else None
+
+    def flush(self) -> None:
+        for f in (self.samples, self.stats, self.tlog):
+            if f is not None:
+                f.flush()
+
+    def close(self) -> None:
+        for f in (self.samples, self.stats, self.tlog):
+            if f is not None:
+                f.close()
+
+
+class _TlogProxy:
+    """Lets pymavlink write .tlog records into a RotatingFile that may rotate under it."""
+
+    def __init__(self, target: RotatingFile) -> None:
+        self.target = target
+
+    def write(self, data: bytes) -> None:
+        self.target.write(data)
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def read_samples(path: str | Path) -> dict[str, list[Any]]:
+    """A sample CSV as columns (floats; `state` as strings). For the demo and tests."""
+    cols: dict[str, list[Any]] = {name: [] for name in SAMPLE_COLUMNS}
+    with open(path, encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+        if tuple(header) != SAMPLE_COLUMNS:
+            raise ValueError(f"{path}: not a companion sample log (header {header[:3]}...)")
+        for line in fh:
+            parts = line.rstrip("\n").split(",")
+            if len(parts) != len(SAMPLE_COLUMNS):
+                continue  # a torn last line after a crash
+            for name, value in zip(SAMPLE_COLUMNS, parts, strict=True):
+                if name == "state":
+                    cols[name].append(value)
+                else:
+                    cols[name].append(float(value) if value else float("nan"))
+    return cols

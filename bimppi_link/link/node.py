@@ -1,0 +1,658 @@
+"""The companion daemon: one thread, one select loop, the cores wired to the sockets.
+
+    ATTITUDE (socket) -> unwrap -> ModeManager -> InspectionPipeline -> SET_ACTUATOR_CONTROL_TARGET
+
+Everything on that line between the sockets is pure (modes.py, plans.py, pipeline.py); this
+module owns identity, message intervals, reconnect/reboot detection, GCS command handling
+(sysid, addressing, signing), statistics, logs, the resume state file and the systemd
+watchdog. Every input path survives garbage: a message that cannot be handled is counted and
+dropped, never allowed to stop the stream.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import select
+import struct
+import time
+from pathlib import Path
+from typing import Any
+
+from ..config import Config
+from ..control import make_controller
+from ..modes import ModeManager, State, Telemetry, params_from
+from ..pipeline import InspectionPipeline, Unwrapper
+from ..plans import Plan
+from ..plant import PipeRotation
+from ..protocol import (
+    ACTUATOR_GROUP,
+    AUTOPILOT_COMPID,
+    COMPANION_COMPID,
+    DEFAULT_SYSID,
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_PLAN_ABORT,
+    MAV_CMD_PLAN_START,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_SEVERITY_ERROR,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+    MAV_TYPE_GCS,
+    MAV_TYPE_ONBOARD_CONTROLLER,
+    MSG_ACTUATOR_CONTROL_TARGET,
+    MSG_ATTITUDE,
+    MSG_RC_CHANNELS,
+    MSG_SERVO_OUTPUT_RAW,
+    CopterMode,
+    PlanKind,
+)
+from . import mav
+from .logs import Logs
+from .settings import CompanionSettings
+from .watchdog import Notifier
+
+log = logging.getLogger("bimppi.link")
+
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_STATE_CRITICAL = 5
+STATUSTEXT_LEN = 50
+MAX_CONTROL_DT_S = 0.05  # a longer gap is not integrated whole (the machine resyncs instead)
+REBOOT_BACKSTEP_MS = 1000  # time_boot_ms this far backwards = the autopilot restarted
+STATE_FILE_MAX_AGE_S = 600.0
+
+COMMAND_NAMES = {MAV_CMD_DO_SET_MODE: "SET_MODE", MAV_CMD_PLAN_START: "PLAN_START",
+                 MAV_CMD_PLAN_ABORT: "PLAN_ABORT"}
+
+
+class LoopStats:
+    """Counters of the per-sample path over one reporting period (plus totals)."""
+
+    __slots__ = ("age_max", "age_sum", "bad", "compute_max", "compute_sum", "computed",
+                 "frames", "frames_total", "garbage", "missed", "missed_total", "samples",
+                 "samples_total")
+
+    def __init__(self) -> None:
+        self.frames_total = 0
+        self.missed_total = 0
+        self.samples_total = 0
+        self.garbage = 0
+        self.bad = 0
+        self.reset_period()
+
+    def reset_period(self) -> None:
+        self.samples = 0
+        self.frames = 0
+        self.missed = 0
+        self.computed = 0
+        self.age_sum = 0.0
+        self.age_max = 0.0
+        self.compute_sum = 0.0
+        self.compute_max = 0.0
+
+
+class Node:
+    """The companion node. `run()` until `stop()` (or SIGTERM in the CLI)."""
+
+    def __init__(self, settings: CompanionSettings, cfg: Config,
+                 controller_kind: str | None = None) -> None:
+        self.settings = settings
+        self.cfg = cfg
+        kind = controller_kind or settings.controller or cfg.controller.kind
+        plant = PipeRotation.from_vehicle(cfg.vehicle)
+        self.controller_kind = kind
+        self.pipeline = InspectionPipeline(cfg, make_controller(cfg.controller, plant, kind))
+        self.machine = ModeManager(params_from(cfg, settings, self.pipeline.mixer.max_push(),
+                                               self.pipeline.curve))
+        self.tel = Telemetry()
+        self.unwrapper = Unwrapper()
+        self.stats = LoopStats()
+        self.notifier = Notifier()
+        self.logs = Logs(settings.logs)
+        self.state_file = settings.resolved_state_file()
+        self._stop = False
+
+        ls = settings.link
+        self.sysid: int | None = ls.sysid
+        initial = self.sysid or DEFAULT_SYSID
+        self.ap = mav.open_link(ls.autopilot_url, sysid=initial, compid=COMPANION_COMPID,
+                                baud=ls.baud)
+        self.gcs = mav.open_link(ls.gcs_url, sysid=initial, compid=COMPANION_COMPID,
+                                 baud=ls.baud) if ls.gcs_url else None
+        self.links = [self.ap] + ([self.gcs] if self.gcs is not None else [])
+        self.command_link = self.gcs if self.gcs is not None else self.ap
+        self.signing = False
+        if ls.signing_key_file:
+            key = mav.load_signing_key(ls.signing_key_file)
+            self.command_link.setup_signing(key, sign_outgoing=True,
+                                            allow_unsigned_callback=lambda _mav, _msgid: True)
+            self.signing = True
+        self._tlog = self.logs.tlog_file()
+        if self._tlog is not None:
+            self.ap.logfile = self._tlog  # received messages, pymavlink's .tlog records
+
+        # Autopilot tracking.
+        self._last_hb_wall: float | None = None
+        self._link_up = False
+        self._last_boot_ms: int | None = None
+        self._last_att_wall: float | None = None
+        self._stale_reported = False
+        self._bad_run = 0
+        self._last_time_usec = 0
+        self._adopt_pending = False
+        self._saved = self._read_state_file()
+        self._last_ap_text = ""
+        self._pending_mode: int | None = None
+        self._regime_sent = self.machine.regime
+        self._frame_controls = [0.0] * 8
+        streams = settings.streams
+        self._stream_rates = {MSG_ATTITUDE: streams.attitude_hz,
+                              MSG_RC_CHANNELS: streams.rc_channels_hz,
+                              MSG_SERVO_OUTPUT_RAW: streams.servo_output_hz,
+                              MSG_ACTUATOR_CONTROL_TARGET: streams.servo_output_hz}
+        self._stream_seen: dict[int, float] = {}
+        self._stream_requested: dict[int, float] = {}
+        self._period = 1.0 / streams.attitude_hz
+        self._next_hb = 0.0
+        self._next_stats = 0.0
+        self._next_stats_log = 0.0
+        self._next_watchdog = 0.0
+        self._stats_wall = time.monotonic()
+        self._start_wall = time.monotonic()
+        self._text_id = 0
+        self.frames_rejected_reported = 0
+
+    # --- lifecycle --------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self, duration: float | None = None) -> None:
+        end = None if duration is None else time.monotonic() + duration
+        log.info("companion up: autopilot %s%s, controller %s, attitude %.0f Hz",
+                 self.settings.link.autopilot_url,
+                 f", GCS {self.settings.link.gcs_url}" if self.gcs else "",
+                 self.controller_kind, self.settings.streams.attitude_hz)
+        self.notifier.ready("waiting for the autopilot")
+        fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
+        try:
+            while not self._stop and (end is None or time.monotonic() < end):
+                if fds and len(fds) == len(self.links):
+                    try:
+                        select.select(fds, [], [], 0.01)
+                    except (OSError, ValueError):
+                        time.sleep(0.001)
+                else:
+                    time.sleep(0.001)
+                for conn in self.links:
+                    self._drain(conn)
+                self._periodic(time.monotonic())
+        finally:
+            self.notifier.stopping()
+            self._write_state_file()
+            self.logs.close()
+            log.info("companion stopped (%d frames sent)", self.stats.frames_total)
+
+    def close(self) -> None:
+        for conn in self.links:
+            with contextlib.suppress(Exception):
+                conn.close()
+
+    def _drain(self, conn: Any) -> None:
+        for _ in range(2000):  # bounded: periodic work must still run under a flood
+            try:
+                msg = conn.recv_msg()
+            except Exception as exc:  # pymavlink raises on some malformed input
+                self._garbage(f"receive error: {exc}")
+                continue
+            if msg is None:
+                return
+            try:
+                self._handle(msg, conn)
+            except Exception as exc:
+                self._garbage(f"error handling {msg.get_type()}: {exc!r}")
+
+    def _garbage(self, why: str) -> None:
+        self.stats.garbage += 1
+        if self.stats.garbage <= 5 or self.stats.garbage % 1000 == 0:
+            log.warning("dropped input (%d so far): %s", self.stats.garbage, why)
+
+    # --- dispatch ---------------------------------------------------------------------------
+    def _handle(self, msg: Any, conn: Any) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self.stats.garbage += 1
+            return
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if mtype == "COMMAND_LONG":
+            self._on_command(msg, conn, src, comp)
+            return
+        if comp != AUTOPILOT_COMPID or conn is not self.ap:
+            return
+        if mtype == "HEARTBEAT":
+            self._on_heartbeat(msg, src)
+            return
+        if self.sysid is None or src != self.sysid:
+            return
+        if mtype == "ATTITUDE":
+            self._on_attitude(msg)
+        elif mtype == "RC_CHANNELS":
+            self._stream_seen[MSG_RC_CHANNELS] = time.monotonic()
+            rc3 = msg.chan3_raw
+            self.tel.rc_throttle = float(rc3) if 800 <= rc3 <= 2200 else None
+        elif mtype == "SERVO_OUTPUT_RAW":
+            self._stream_seen[MSG_SERVO_OUTPUT_RAW] = time.monotonic()
+        elif mtype == "ACTUATOR_CONTROL_TARGET":
+            self._stream_seen[MSG_ACTUATOR_CONTROL_TARGET] = time.monotonic()
+            self.tel.echo_state = int(msg.group_mlx)
+        elif mtype == "COMMAND_ACK":
+            self._on_ack(msg)
+        elif mtype == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else str(msg.text)
+            self._last_ap_text = text
+            log.info("autopilot: %s", text)
+
+    # --- autopilot --------------------------------------------------------------------------
+    def _on_heartbeat(self, msg: Any, src: int) -> None:
+        if msg.type in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER) \
+                or msg.autopilot == MAV_AUTOPILOT_INVALID:
+            return
+        now = time.monotonic()
+        if self.sysid is None:
+            self._learn_sysid(src)
+        elif src != self.sysid:
+            return
+        gap = None if self._last_hb_wall is None else now - self._last_hb_wall
+        self._last_hb_wall = now
+        if not self._link_up or (gap is not None and gap > self.settings.link.heartbeat_timeout_s):
+            self._link_up = True
+            log.info("autopilot sysid %d heard%s: requesting streams", src,
+                     "" if gap is None else f" again after {gap:.1f} s")
+            self._request_streams(now, force=True)
+        tel = self.tel
+        mode, armed = int(msg.custom_mode), bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        if mode != tel.mode or armed != tel.armed:
+            log.info("autopilot mode %s%s", mav.mode_name(mode), " armed" if armed else "")
+        tel.mode, tel.armed = mode, armed
+        before = self.machine.state
+        self.machine.autopilot(tel)
+        if before in (State.N, State.R) and mode == CopterMode.INSPECT and armed \
+                and not self.machine.streaming:
+            self._adopt_pending = True
+        self._drain_events()
+
+    def _learn_sysid(self, sysid: int) -> None:
+        self.sysid = sysid
+        for conn in self.links:
+            conn.mav.srcSystem = sysid
+        log.info("learned autopilot sysid %d; companion is (%d, %d)", sysid, sysid,
+                 COMPANION_COMPID)
+
+    def _request_streams(self, now: float, force: bool = False,
+                         only: tuple[int, ...] | None = None) -> None:
+        if self.sysid is None:
+            return
+        for msg_id, hz in self._stream_rates.items():
+            if only is not None and msg_id not in only:
+                continue
+            self._stream_requested[msg_id] = now
+            self.ap.mav.command_long_send(self.sysid, AUTOPILOT_COMPID,
+                                          MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+                                          1e6 / hz, 0, 0, 0, 0, 0)
+        if force:
+            self._stream_seen.clear()
+
+    def _on_ack(self, msg: Any) -> None:
+        if msg.command == MAV_CMD_DO_SET_MODE and self._pending_mode is not None:
+            mode = self._pending_mode
+            if msg.result != MAV_RESULT_ACCEPTED:
+                why = self._last_ap_text or f"result {msg.result}"
+                self._pending_mode = None
+                self.machine.mode_refused(mode, why, self.tel)
+                self._drain_events()
+        elif msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and msg.result != MAV_RESULT_ACCEPTED:
+            log.warning("autopilot refused a message interval (result %d)", msg.result)
+
+    def _reboot(self, why: str) -> None:
+        log.warning("autopilot restarted (%s): re-requesting streams", why)
+        self.machine.autopilot_reset()
+        self.unwrapper.reset(0.0)
+        self._last_boot_ms = None
+        self._request_streams(time.monotonic(), force=True)
+
+    # --- the per-sample path ----------------------------------------------------------------
+    def _on_attitude(self, msg: Any) -> None:
+        wall = time.monotonic()
+        self._stream_seen[MSG_ATTITUDE] = wall
+        stats = self.stats
+        boot_ms, roll, rate = msg.time_boot_ms, msg.roll, msg.rollspeed
+        if not (math.isfinite(roll) and math.isfinite(rate)) or abs(roll) > 7.0 \
+                or abs(rate) > 100.0:
+            stats.bad += 1
+            self._bad_run += 1
+            if self._bad_run == 1:
+                log.warning("non-finite or impossible attitude (roll %r, rate %r): no frame",
+                            roll, rate)
+            return
+        last = self._last_boot_ms
+        if last is not None:
+            if boot_ms < last - REBOOT_BACKSTEP_MS:
+                self._reboot(f"time_boot_ms {last} -> {boot_ms}")
+                last = None
+            elif boot_ms <= last:
+                return  # duplicate or reordered: one frame per new sample only
+        if self._bad_run:
+            log.info("attitude valid again after %d bad samples", self._bad_run)
+            self._bad_run = 0
+        if self._stale_reported:
+            self._stale_reported = False
+            self._text(MAV_SEVERITY_INFO, "attitude fresh again")
+        dt = self._period if last is None else (boot_ms - last) / 1000.0
+        if last is not None:
+            missed = int(dt / self._period + 0.5) - 1
+            if 0 < missed < 1000:
+                stats.missed += missed
+                stats.missed_total += missed
+        self._last_boot_ms = boot_ms
+        self._last_att_wall = wall
+        if self._adopt_pending:
+            self._prepare_adopt(boot_ms)
+        t = boot_ms / 1000.0
+        tel = self.tel
+        phi = self.unwrapper.update(roll)
+        tel.t, tel.phi, tel.phi_dot, tel.fresh = t, phi, rate, True
+        machine = self.machine
+        machine.sample(tel)
+        if machine.events:
+            self._drain_events()
+        stats.samples += 1
+        stats.samples_total += 1
+        state = machine.state.value
+        if not machine.streaming:
+            self.logs.idle_sample(t, phi, rate, (time.monotonic() - wall) * 1e3, state)
+            return
+        ref, ref_dot = machine.reference.at(t)
+        push = machine.push(t)
+        c0 = time.perf_counter()
+        out = self.pipeline.step(phi, rate, ref, ref_dot, min(dt, MAX_CONTROL_DT_S), push)
+        compute_us = (time.perf_counter() - c0) * 1e6
+        if not out.fault:
+            self._send_frame(out.controls, ref, phi, out.torque)
+            machine.frame_sent(t)
+        age_ms = (time.monotonic() - wall) * 1e3
+        stats.computed += 1
+        stats.compute_sum += compute_us
+        if compute_us > stats.compute_max:
+            stats.compute_max = compute_us
+        stats.age_sum += age_ms
+        if age_ms > stats.age_max:
+            stats.age_max = age_ms
+        self.logs.sample(t, phi, ref, rate, out.torque_demand, out.torque, out.forces, out.pwm,
+                         push, out.saturated, out.fault, age_ms, compute_us, state)
+
+    def _send_frame(self, controls: tuple[float, ...], ref: float, phi: float,
+                    torque: float) -> None:
+        usec = time.monotonic_ns() // 1000
+        if usec <= self._last_time_usec:
+            usec = self._last_time_usec + 1
+        self._last_time_usec = usec
+        c = self._frame_controls
+        c[0], c[1], c[2], c[3] = controls
+        c[4], c[5], c[6] = ref, phi, torque
+        m = self.ap.mav.set_actuator_control_target_encode(usec, ACTUATOR_GROUP, self.sysid,
+                                                           AUTOPILOT_COMPID, c)
+        self.ap.mav.send(m)
+        self.stats.frames += 1
+        self.stats.frames_total += 1
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
+
+    # --- machine events ---------------------------------------------------------------------
+    def _drain_events(self) -> None:
+        machine = self.machine
+        while machine.events:
+            event = machine.events.pop(0)
+            kind = event[0]
+            if kind == "mode":
+                self._command_mode(int(event[1]))
+            elif kind == "text":
+                self._text(event[1], event[2])
+            elif kind == "reset":
+                tel = self.tel
+                ref, ref_dot = machine.reference.at(tel.t)
+                self.pipeline.controller.reset(tel.phi, tel.phi_dot, ref, ref_dot, event[1])
+            elif kind == "plan":
+                self._write_state_file(event[1] if not event[2] else None)
+        if machine.regime is not self._regime_sent:
+            self._send_heartbeat()
+
+    def _command_mode(self, mode: int) -> None:
+        if self.sysid is None:
+            return
+        self._pending_mode = mode
+        self._last_ap_text = ""
+        self.ap.mav.command_long_send(self.sysid, AUTOPILOT_COMPID, MAV_CMD_DO_SET_MODE, 0,
+                                      MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, 0, 0, 0, 0, 0)
+        log.info("asking the autopilot for mode %s", mav.mode_name(mode))
+
+    # --- GCS commands -----------------------------------------------------------------------
+    def _on_command(self, msg: Any, conn: Any, src: int, comp: int) -> None:
+        if self.sysid is None or msg.target_system != self.sysid \
+                or msg.target_component != COMPANION_COMPID:
+            return
+        command = int(msg.command)
+        name = COMMAND_NAMES.get(command, f"command {command}")
+        refusal: str | None = None
+        if self.signing and conn is self.command_link and not getattr(msg, "_signed", False):
+            refusal = ("signing: bad signature" if mav.is_signed_flag(msg)
+                       else "signing: unsigned command (signing is required)")
+        elif self.signing and conn is not self.command_link:
+            refusal = "signing: commands are accepted only on the signed GCS link"
+        elif src != self.settings.link.gcs_sysid:
+            refusal = f"sysid: {src} is not the GCS ({self.settings.link.gcs_sysid})"
+        if refusal is not None:
+            self._ack(conn, command, MAV_RESULT_DENIED, src, comp)
+            self._text(MAV_SEVERITY_WARNING, f"{name} refused: {refusal}", conn)
+            return
+        self._refresh_freshness()
+        tel = self.tel
+        p1, p2, p3 = msg.param1, msg.param2, msg.param3
+        if command == MAV_CMD_DO_SET_MODE:
+            decision = self.machine.request_regime(p2, tel)
+        elif command == MAV_CMD_PLAN_START:
+            decision = self.machine.request_plan(p1, p2, p3, tel)
+        elif command == MAV_CMD_PLAN_ABORT:
+            decision = self.machine.request_abort(tel)
+        else:
+            self._ack(conn, command, MAV_RESULT_UNSUPPORTED, src, comp)
+            self._text(MAV_SEVERITY_WARNING, f"{name} refused: unsupported by the companion",
+                       conn)
+            return
+        self._ack(conn, command, decision.result, src, comp)
+        if not decision.accepted:
+            what = "busy" if decision.guard == "busy" else "refused"
+            self._text(MAV_SEVERITY_WARNING, f"{name} {what}: {decision.reason}", conn)
+        else:
+            log.info("%s accepted (params %s, %s, %s)", name, p1, p2, p3)
+        self._drain_events()
+
+    def _refresh_freshness(self) -> None:
+        w = self._last_att_wall
+        self.tel.fresh = w is not None and self._bad_run == 0 and \
+            time.monotonic() - w <= self.settings.streams.stale_ms / 1000.0
+
+    def _ack(self, conn: Any, command: int, result: int, src: int, comp: int) -> None:
+        conn.mav.command_ack_send(command, result, 0, 0, src, comp)
+
+    # --- outgoing reports -------------------------------------------------------------------
+    def _text(self, severity: int, text: str, conn: Any | None = None) -> None:
+        level = logging.WARNING if severity <= MAV_SEVERITY_WARNING else logging.INFO
+        log.log(level, "%s", text)
+        data = text.encode("utf-8", "replace")
+        targets = [conn] if conn is not None else self.links
+        if len(data) <= STATUSTEXT_LEN:
+            for c in targets:
+                c.mav.statustext_send(severity, data)
+            return
+        self._text_id = self._text_id % 65535 + 1
+        chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+        for seq, chunk in enumerate(chunks[:255]):
+            for c in targets:
+                c.mav.statustext_send(severity, chunk, self._text_id, seq)
+
+    def _send_heartbeat(self) -> None:
+        machine = self.machine
+        self._regime_sent = machine.regime
+        status = MAV_STATE_STANDBY
+        if machine.streaming:
+            status = MAV_STATE_CRITICAL if self._stale_reported else MAV_STATE_ACTIVE
+        for c in self.links:
+            c.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID,
+                                 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(machine.regime), status)
+
+    def _periodic(self, now: float) -> None:
+        if now >= self._next_hb:
+            self._next_hb = now + 1.0
+            if self.sysid is not None or self.ap_is_client():
+                self._send_heartbeat()
+            self._check_link(now)
+        self._check_stale(now)
+        if now >= self._next_stats:
+            self._next_stats = now + 1.0
+            self._report_stats(now)
+        period = self.notifier.watchdog_period_s
+        if period is not None and now >= self._next_watchdog:
+            self._next_watchdog = now + period
+            self.notifier.watchdog()
+
+    def ap_is_client(self) -> bool:
+        """Links where we must speak first (udpout, tcp, serial) get our heartbeat at once."""
+        scheme = mav.parse_url(self.settings.link.autopilot_url).scheme
+        return scheme in ("udpout", "tcp", "serial")
+
+    def _check_link(self, now: float) -> None:
+        hb = self._last_hb_wall
+        if self._link_up and hb is not None and now - hb > self.settings.link.heartbeat_timeout_s:
+            self._link_up = False
+            self._text(MAV_SEVERITY_ERROR, f"autopilot silent for {now - hb:.1f} s: link lost")
+            self.machine.link_lost(self.tel)
+            self._drain_events()
+            self._last_boot_ms = None
+            self.unwrapper.reset()
+        if not self._link_up or self.sysid is None:
+            return
+        # A requested stream silent for check_s: ask again (lost request, autopilot restart).
+        check = self.settings.streams.check_s
+        silent = tuple(m for m in self._stream_rates
+                       if now - self._stream_seen.get(m, 0.0) > check
+                       and now - self._stream_requested.get(m, 0.0) > check)
+        if silent:
+            log.info("streams %s silent: requested again", list(silent))
+            self._request_streams(now, only=silent)
+
+    def _check_stale(self, now: float) -> None:
+        w = self._last_att_wall
+        if w is None or self._stale_reported or not self.machine.streaming:
+            return
+        age_ms = (now - w) * 1e3
+        if age_ms > self.settings.streams.stale_ms:
+            self._stale_reported = True
+            self.tel.fresh = False
+            self._text(MAV_SEVERITY_WARNING, f"attitude stale {age_ms:.0f} ms: no frames, "
+                                             "autopilot will HOLD")
+
+    def _report_stats(self, now: float) -> None:
+        s = self.stats
+        span = max(now - self._stats_wall, 1e-6)
+        self._stats_wall = now
+        rate = s.samples / span
+        age_mean = s.age_sum / s.computed if s.computed else 0.0
+        cmp_mean = s.compute_sum / s.computed if s.computed else 0.0
+        boot = int((now - self._start_wall) * 1000) & 0xFFFFFFFF
+        values = (("LNK_RATE", rate), ("LNK_AGE", age_mean), ("LNK_AGEX", s.age_max),
+                  ("LNK_CMP", cmp_mean), ("LNK_CMPX", s.compute_max),
+                  ("LNK_MISS", float(s.missed_total)), ("LNK_FRMS", float(s.frames_total)))
+        if self.sysid is not None:
+            for c in self.links:
+                for name, value in values:
+                    c.mav.named_value_float_send(boot, name.encode(), value)
+        state = self.machine.state.value
+        self.logs.stats_row(f"{time.time():.3f},{self.tel.t:.3f},{state},{s.samples},{rate:.1f},"
+                            f"{s.missed},{s.frames},{age_mean:.3f},{s.age_max:.3f},"
+                            f"{cmp_mean:.1f},{s.compute_max:.1f},{s.bad},{s.garbage}")
+        if now >= self._next_stats_log and (s.samples or self.machine.streaming):
+            self._next_stats_log = now + self.settings.logs.stats_log_period_s
+            log.info("loop: %s %.0f samples/s, missed %d, age %.2f/%.2f ms, compute %.0f/%.0f "
+                     "us (mean/max), frames %d", state, rate, s.missed_total, age_mean,
+                     s.age_max, cmp_mean, s.compute_max, s.frames_total)
+        self.notifier.status(f"{state} {rate:.0f} Hz frames {s.frames_total}")
+        if self.machine.streaming:
+            self._write_state_file()
+        s.reset_period()
+        self.logs.flush()
+
+    # --- resume state -----------------------------------------------------------------------
+    def _write_state_file(self, plan: Plan | bool | None = True) -> None:
+        """Persist what a restarted node needs to resume: the running plan and the angle.
+        `plan` True keeps the plan currently running."""
+        path = self.state_file
+        if path is None:
+            return
+        if plan is True:
+            m = self.machine
+            plan = m.plan if m.state is State.PLAN else None
+        data = {"sysid": self.sysid, "boot_ms": self._last_boot_ms,
+                "phi": self.tel.phi if math.isfinite(self.tel.phi) else None,
+                "wall": time.time(), "streaming": self.machine.streaming,
+                "plan": None if not isinstance(plan, Plan) else {
+                    "kind": int(plan.kind), "rate": plan.rate, "direction": plan.direction,
+                    "end": plan.end}}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(data), encoding="utf-8")
+            os.replace(tmp, path)
+        except OSError as exc:
+            log.warning("cannot write %s: %s", path, exc)
+
+    def _read_state_file(self) -> dict[str, Any] | None:
+        path = self.state_file
+        if path is None or not path.exists():
+            return None
+        try:
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            log.warning("ignoring unreadable %s: %s", path, exc)
+            return None
+        if not isinstance(data, dict) or time.time() - float(data.get("wall", 0)) \
+                > STATE_FILE_MAX_AGE_S:
+            return None
+        return data
+
+    def _prepare_adopt(self, boot_ms: int) -> None:
+        """First sample with the autopilot found in INSPECT: resume from the state file if it
+        belongs to this autopilot boot, else hold where the vehicle is."""
+        self._adopt_pending = False
+        saved, self._saved = self._saved, None
+        plan = None
+        try:
+            if saved is not None and saved.get("sysid") == self.sysid \
+                    and isinstance(saved.get("boot_ms"), int) and saved["boot_ms"] <= boot_ms:
+                if isinstance(saved.get("phi"), float | int):
+                    self.unwrapper.reset(float(saved["phi"]))
+                p = saved.get("plan")
+                if isinstance(p, dict):
+                    plan = Plan(PlanKind(int(p["kind"])), float(p["rate"]),
+                                int(p["direction"]), float(p["end"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            log.warning("ignoring bad state file: %s", exc)
+            plan = None
+        self.machine.adopt(plan)

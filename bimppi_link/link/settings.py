@@ -1,0 +1,179 @@
+"""Companion settings: YAML -> validated, frozen objects (errors name the dotted key).
+
+Shipped defaults live in bimppi_link/data/companion.yaml; a user file (``--config``) names
+only what it changes and is merged on top; CLI options override both. The vehicle and
+controller come from the vehicle configuration (bimppi_link.config), not from here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .. import schema
+from ..config import CONTROLLER_KINDS
+from ..protocol import ATTITUDE_RATE_HZ_RANGE, COMPANION_COMPID
+from ..schema import ConfigError, field, in_range, non_negative, positive
+
+
+def _url(value: str) -> str | None:
+    from .mav import parse_url  # local: keeps this module importable without pymavlink
+
+    try:
+        parse_url(value)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def _optional_controller(value: str) -> str | None:
+    return None if value in CONTROLLER_KINDS else \
+        f"must be one of {list(CONTROLLER_KINDS)}, got {value!r}"
+
+
+def _sysid(value: int) -> str | None:
+    return None if 1 <= value <= 254 else f"must be in [1, 254], got {value!r}"
+
+
+def _stock_mode(value: int) -> str | None:
+    from ..protocol import CopterMode
+
+    if value in (CopterMode.REVERSE, CopterMode.INSPECT) or not 0 <= value < 50:
+        return f"must be a stock Copter mode number (0..49), got {value!r}"
+    return None
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    autopilot_url: str = field(check=_url, doc="MAVLink URL of the autopilot link")
+    gcs_url: str | None = field(default=None, check=_url,
+                                doc="separate GCS link; null = GCS traffic on the autopilot link")
+    baud: int = field(default=921600, check=positive, doc="serial baud when the URL has none")
+    sysid: int | None = field(default=None, check=_sysid,
+                              doc="expect this autopilot sysid; null = learn it from HEARTBEAT")
+    gcs_sysid: int = field(default=255, check=in_range(1, 255),
+                           doc="the only sysid whose commands are obeyed")
+    signing_key_file: str | None = field(default=None,
+                                         doc="file with the 32-byte key (raw, hex, or "
+                                             "passphrase hashed with SHA-256); null = off")
+    heartbeat_timeout_s: float = field(default=3.0, check=positive,
+                                       doc="s wall: no autopilot HEARTBEAT -> link lost")
+
+
+@dataclass(frozen=True)
+class StreamSettings:
+    attitude_hz: float = field(default=200.0, check=in_range(*ATTITUDE_RATE_HZ_RANGE),
+                               doc="Hz: ATTITUDE rate, one actuator frame per sample")
+    rc_channels_hz: float = field(default=10.0, check=in_range(0.5, 50.0), doc="Hz")
+    servo_output_hz: float = field(default=10.0, check=in_range(0.5, 50.0),
+                                   doc="Hz: SERVO_OUTPUT_RAW and the actuator echo")
+    check_s: float = field(default=2.0, check=positive,
+                           doc="s wall: a requested stream silent this long is re-requested")
+    stale_ms: float = field(default=50.0, check=positive,
+                            doc="ms wall: no attitude this long -> stale, reported")
+
+
+@dataclass(frozen=True)
+class AutopilotSettings:
+    inspect_timeout_ms: float = field(default=100.0, check=positive,
+                                      doc="ms: the autopilot's INSP_TMO_MS (HOLD after it)")
+    normal_mode: int = field(default=0, check=_stock_mode,
+                             doc="stock mode to hand back to when leaving I toward N")
+
+
+@dataclass(frozen=True)
+class GuardSettings:
+    landing_tolerance_deg: float = field(default=15.0, check=in_range(0.0, 45.0, open_low=True),
+                                         doc="deg: roll this close to top/bottom = on the pipe")
+    end_tolerance_deg: float = field(default=5.0, check=in_range(0.0, 45.0, open_low=True),
+                                     doc="deg: roll this close to the end angle = arrived")
+    static_rate_deg_s: float = field(default=3.0, check=positive,
+                                     doc="deg/s: |roll rate| below this counts as static")
+    static_time_s: float = field(default=0.5, check=non_negative,
+                                 doc="s: static for this long before a transition")
+    mode_retry_s: float = field(default=0.5, check=positive,
+                                doc="s: resend DO_SET_MODE to the autopilot this often")
+    mode_timeout_s: float = field(default=3.0, check=positive,
+                                  doc="s: give up waiting for the autopilot's mode")
+    settle_timeout_s: float = field(default=5.0, check=positive,
+                                    doc="s: time to reach the end angle after the ramp ends")
+
+
+@dataclass(frozen=True)
+class LogSettings:
+    dir: str | None = field(default=None, doc="log directory; null = no files (stderr only)")
+    tlog: bool = field(default=True, doc="write a .tlog of the autopilot link")
+    max_file_mb: float = field(default=64.0, check=positive, doc="MB: rotate files above this")
+    min_free_mb: float = field(default=200.0, check=non_negative,
+                               doc="MB: delete the oldest logs (then stop) below this free")
+    keep_files: int = field(default=50, check=in_range(1, 100000),
+                            doc="files of each kind kept after rotation")
+    stats_log_period_s: float = field(default=10.0, check=positive,
+                                      doc="s: loop statistics to stderr this often")
+
+
+@dataclass(frozen=True)
+class CompanionSettings:
+    link: LinkSettings = field()
+    streams: StreamSettings = field(default_factory=StreamSettings)
+    autopilot: AutopilotSettings = field(default_factory=AutopilotSettings)
+    guards: GuardSettings = field(default_factory=GuardSettings)
+    logs: LogSettings = field(default_factory=LogSettings)
+    vehicle_config: str | None = field(default=None,
+                                       doc="vehicle/controller config (path or shipped name)")
+    controller: str | None = field(default=None, check=_optional_controller,
+                                   doc="controller kind; null = the vehicle config's")
+    state_file: str | None = field(default=None,
+                                   doc="plan state for resume after restart; null = "
+                                       "<logs.dir>/state.json (none without a log dir)")
+
+    @property
+    def compid(self) -> int:
+        return COMPANION_COMPID
+
+    def resolved_state_file(self) -> Path | None:
+        if self.state_file:
+            return Path(self.state_file)
+        if self.logs.dir:
+            return Path(self.logs.dir) / "state.json"
+        return None
+
+
+def shipped_text() -> str:
+    return resources.files("bimppi_link.data").joinpath("companion.yaml").read_text("utf-8")
+
+
+def load(path: str | Path | None = None, overrides: dict[str, Any] | None = None
+         ) -> CompanionSettings:
+    """Shipped defaults, then `path` merged on top, then `overrides` (dotted keys)."""
+    data: dict[str, Any] = yaml.safe_load(shipped_text()) or {}
+    if path is not None:
+        user = schema.load_yaml(path)
+        if user is None:
+            user = {}
+        if not isinstance(user, dict):
+            raise ConfigError("", f"{path}: the top level must be a mapping")
+        data = schema.deep_merge(data, user)
+    for dotted, value in (overrides or {}).items():
+        if value is None:
+            continue
+        node = data
+        *parents, leaf = dotted.split(".")
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = value
+    return schema.build(CompanionSettings, data)
+
+
+def replace(settings: Any, **changes: Any) -> Any:
+    return dataclasses.replace(settings, **changes)
+
+
+def finite(value: float) -> bool:
+    return math.isfinite(value)

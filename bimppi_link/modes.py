@@ -1,0 +1,641 @@
+"""The companion's N/R/I mode manager: a pure state machine with named guards.
+
+No I/O and no clock: every input arrives as an argument (autopilot time in seconds from
+ATTITUDE.time_boot_ms, the latest attitude, the autopilot's mode, the RC throttle), and every
+output is either an attribute the loop reads each sample (`streaming`, `push`, `reference`)
+or an event in `events` that the shell drains (command the autopilot's mode, send a
+STATUSTEXT, reset the controller, persist the plan). docs/companion.md has the table.
+
+States:
+
+    N        idle; the autopilot flies a stock mode                (HEARTBEAT custom_mode 0)
+    R        idle; the autopilot is in REVERSE                     (1)
+    ENTER    streaming at the hand-over push, waiting for INSPECT  (2)
+    RAMP_IN  autopilot in INSPECT; push ramps hand-over -> contact (2)
+    I        in contact, reference holding                         (2)
+    PLAN     in contact, reference ramping (an inspection plan)    (2)
+    RAMP_OUT push ramps contact -> hand-over                       (2)
+    EXIT     hand-over push, waiting for the autopilot's N or R    (2)
+
+The hand-over push is what the autopilot applies on either side of INSPECT: 0 in N (landed
+on the pipe top, gravity holds the vehicle on), the RC collective in R (it holds the vehicle
+against the pipe bottom). So the motor reversal happens inside INSPECT, under our ramp,
+without a jump.
+
+A refused request changes nothing and names the guard that failed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+from .plans import (
+    BOTTOM,
+    TOP,
+    Plan,
+    PlanRefusedError,
+    Reference,
+    distance_to,
+    make_plan,
+    position_name,
+)
+from .plant import wrap_pi
+from .protocol import (
+    ENTRY_FRAMES,
+    ENTRY_WINDOW_MS,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_SEVERITY_ERROR,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_NOTICE,
+    MAV_SEVERITY_WARNING,
+    CopterMode,
+    Regime,
+    regime_of_mode,
+)
+
+
+class State(Enum):
+    N = "N"
+    R = "R"
+    ENTER = "ENTER"
+    RAMP_IN = "I-RAMP"
+    I = "I"  # noqa: E741
+    PLAN = "I-PLAN"
+    RAMP_OUT = "I-UNRAMP"
+    EXIT = "EXIT"
+
+
+STREAMING_STATES = frozenset({State.ENTER, State.RAMP_IN, State.I, State.PLAN,
+                              State.RAMP_OUT, State.EXIT})
+BUSY_STATES = frozenset({State.ENTER, State.RAMP_IN, State.RAMP_OUT, State.EXIT})
+REGIME_OF_STATE = {State.N: Regime.N, State.R: Regime.R}
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything the guards and ramps need, in SI units (angles in rad)."""
+
+    weight_n: float  # m g
+    contact_push_n: float  # the node's push in I: contact_margin m g
+    max_push_n: float  # the largest push the motors can give
+    max_rate_deg_s: float
+    ramp_s: float  # collective ramp through the motor reversal
+    landing_tolerance: float  # rad: how close to top/bottom counts as landed on the pipe
+    end_tolerance: float  # rad: how close to the end angle counts as arrived
+    static_rate: float  # rad/s: |roll rate| below this counts as static ...
+    static_time_s: float  # ... for at least this long
+    mode_retry_s: float  # resend DO_SET_MODE to the autopilot this often
+    mode_timeout_s: float  # give up waiting for the autopilot's mode after this
+    settle_timeout_s: float  # after the reference reached the end, wait this for the vehicle
+    hold_gap_s: float  # the autopilot's INSP_TMO: a gap this long means it went to HOLD
+    normal_mode: int  # stock mode to hand back to when leaving I toward N
+    hold_push: Callable[[float], float]  # RC3 us -> push (N) the autopilot's HOLD applies
+
+
+@dataclass(slots=True)
+class Telemetry:
+    """The shell's view of the autopilot, updated in place (no per-sample allocation)."""
+
+    t: float = 0.0  # s, autopilot time of the latest attitude sample
+    phi: float = math.nan  # rad, unwrapped
+    phi_dot: float = math.nan  # rad/s
+    fresh: bool = False  # the latest sample is recent and finite
+    armed: bool = False
+    mode: int | None = None  # autopilot HEARTBEAT custom_mode, None until heard
+    rc_throttle: float | None = None  # RC3 us, None until RC_CHANNELS heard
+    echo_state: int | None = None  # ACTUATOR_CONTROL_TARGET echo group_mlx
+
+
+@dataclass(frozen=True)
+class Decision:
+    result: int  # MAV_RESULT_*
+    reason: str  # "" when accepted; "<guard>: <why>" otherwise
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == MAV_RESULT_ACCEPTED
+
+    @property
+    def guard(self) -> str:
+        return self.reason.split(":", 1)[0] if self.reason else ""
+
+
+ACCEPTED = Decision(MAV_RESULT_ACCEPTED, "")
+
+
+def _deny(guard: str, why: str) -> Decision:
+    return Decision(MAV_RESULT_DENIED, f"{guard}: {why}")
+
+
+def _busy(why: str) -> Decision:
+    return Decision(MAV_RESULT_TEMPORARILY_REJECTED, f"busy: {why}")
+
+
+class Ramp:
+    """A linear push ramp in autopilot time."""
+
+    __slots__ = ("duration", "end", "start", "t0")
+
+    def __init__(self, start: float, end: float, t0: float, duration: float) -> None:
+        self.start, self.end, self.t0, self.duration = start, end, t0, duration
+
+    def value(self, t: float) -> float:
+        if self.duration <= 0.0:
+            return self.end
+        s = min(max((t - self.t0) / self.duration, 0.0), 1.0)
+        return self.start + (self.end - self.start) * s
+
+    def done(self, t: float) -> bool:
+        return t - self.t0 >= self.duration
+
+
+def _deg(rad: float) -> float:
+    return math.degrees(rad)
+
+
+class ModeManager:
+    """The state machine. Call `sample` once per valid attitude sample, `autopilot` on every
+    autopilot HEARTBEAT, the `request_*` methods for GCS commands; drain `events`.
+
+    Events are tuples: ("mode", custom_mode) command the autopilot; ("text", severity, text);
+    ("reset", torque) re-synchronise the controller bumplessly to `torque`;
+    ("plan", plan or None, completed) persist / forget the running plan.
+    """
+
+    def __init__(self, params: Params) -> None:
+        self.p = params
+        self.state = State.N
+        self.events: list[tuple[Any, ...]] = []
+        self.reference = Reference.hold(0.0)
+        self.plan: Plan | None = None  # the running (or last) plan
+        self.plan_completed = False
+        self.ramp = Ramp(0.0, 0.0, 0.0, 0.0)
+        self.target = Regime.N  # where EXIT/RAMP_OUT is heading; where ENTER came from
+        self._mode_sent_t: float | None = None
+        self._mode_first_t = 0.0
+        self._frames: deque[float] = deque(maxlen=ENTRY_FRAMES)
+        self._static_since: float | None = None
+        self._last_t: float | None = None
+        self._last_frame_t: float | None = None
+        self._adopt: Plan | bool | None = False  # False: nothing pending
+        self._settle_t: float | None = None
+
+    # --- what the loop reads every sample ---------------------------------------------------
+    @property
+    def streaming(self) -> bool:
+        return self.state in STREAMING_STATES
+
+    @property
+    def regime(self) -> Regime:
+        """The node's HEARTBEAT custom_mode."""
+        return REGIME_OF_STATE.get(self.state, Regime.I)
+
+    def push(self, t: float) -> float:
+        if self.state in (State.RAMP_IN, State.RAMP_OUT, State.I, State.PLAN):
+            return self.ramp.value(t)
+        if self.state in (State.ENTER, State.EXIT):
+            return self.ramp.end
+        return 0.0
+
+    def frame_sent(self, t: float) -> None:
+        """The loop sent an actuator frame for the sample at autopilot time t."""
+        self._frames.append(t)
+        self._last_frame_t = t
+        # Contract entry rule: ask for INSPECT right after the ENTRY_FRAMES-th frame that fits
+        # the window (with a margin for the link's jitter).
+        if self.state is State.ENTER and self._mode_sent_t is None \
+                and len(self._frames) >= ENTRY_FRAMES \
+                and t - self._frames[0] < ENTRY_WINDOW_MS / 1000.0 * 0.8:
+            self._mode_sent_t = t
+            self.events.append(("mode", int(CopterMode.INSPECT)))
+
+    # --- guards -----------------------------------------------------------------------------
+    def _handover_push(self, regime: Regime, tel: Telemetry) -> float:
+        if regime is Regime.R and tel.rc_throttle is not None:
+            return min(self.p.hold_push(tel.rc_throttle), self.p.contact_push_n)
+        return 0.0
+
+    def _static_for(self, tel: Telemetry) -> float:
+        return 0.0 if self._static_since is None else max(tel.t - self._static_since, 0.0)
+
+    def _guard_fresh(self, tel: Telemetry) -> Decision | None:
+        if not tel.fresh or not (math.isfinite(tel.phi) and math.isfinite(tel.phi_dot)):
+            return _deny("fresh", "no fresh attitude from the autopilot")
+        return None
+
+    def _guard_armed(self, tel: Telemetry) -> Decision | None:
+        return None if tel.armed else _deny("armed", "vehicle is disarmed")
+
+    def _guard_static(self, tel: Telemetry) -> Decision | None:
+        if abs(tel.phi_dot) > self.p.static_rate:
+            return _deny("static", f"roll rate {_deg(tel.phi_dot):.1f} deg/s above "
+                                   f"{_deg(self.p.static_rate):.1f} deg/s")
+        held = self._static_for(tel)
+        if held < self.p.static_time_s:
+            return _deny("static", f"static for {held:.2f} s, need "
+                                   f"{self.p.static_time_s:.2f} s")
+        return None
+
+    def _guard_at(self, position: float, tolerance: float, guard: str,
+                  tel: Telemetry) -> Decision | None:
+        off = distance_to(position, tel.phi)
+        if off > tolerance:
+            return _deny(guard, f"roll {_deg(wrap_pi(tel.phi)):.1f} deg is "
+                                f"{_deg(off):.1f} deg from the {position_name(position)} "
+                                f"(tolerance {_deg(tolerance):.1f})")
+        return None
+
+    def _guard_collective(self, tel: Telemetry) -> Decision | None:
+        if tel.rc_throttle is None:
+            return _deny("collective", "no RC_CHANNELS from the autopilot yet")
+        push = self.p.hold_push(tel.rc_throttle)
+        if not push >= self.p.weight_n:
+            return _deny("collective", f"RC collective pushes {push:.1f} N < m g "
+                                       f"{self.p.weight_n:.1f} N: a stream loss would drop "
+                                       "the vehicle (raise the throttle)")
+        return None
+
+    def _guard_push(self) -> Decision | None:
+        p = self.p
+        if not p.weight_n < p.contact_push_n <= p.max_push_n:
+            return _deny("push", f"contact push {p.contact_push_n:.1f} N must exceed m g "
+                                 f"{p.weight_n:.1f} N and fit the motors ({p.max_push_n:.1f} N)")
+        return None
+
+    def _guard_autopilot(self, want: Regime, tel: Telemetry) -> Decision | None:
+        if tel.mode is None:
+            return _deny("autopilot", "no HEARTBEAT from the autopilot yet")
+        have = regime_of_mode(tel.mode)
+        if have is not want:
+            return _deny("autopilot", f"autopilot is in {have.name} (mode {tel.mode}), "
+                                      f"node is in {want.name}")
+        return None
+
+    @staticmethod
+    def _first(*checks: Decision | None) -> Decision | None:
+        for check in checks:
+            if check is not None:
+                return check
+        return None
+
+    # --- requests (GCS commands) ------------------------------------------------------------
+    def request_regime(self, target: int | float, tel: Telemetry) -> Decision:
+        """MAV_CMD_DO_SET_MODE param2 on the GCS link: 0 N, 1 R, 2 I."""
+        if not (isinstance(target, int | float) and math.isfinite(target)) \
+                or int(target) != target or int(target) not in {r.value for r in Regime}:
+            return _deny("mode", f"mode {target!r} unknown (0 N, 1 R, 2 I)")
+        want = Regime(int(target))
+        if self.state in BUSY_STATES:
+            return _busy(f"transition in progress ({self.state.value})")
+        if want is self.regime:
+            return ACCEPTED  # already there: a no-op
+        if self.state in (State.N, State.R):
+            if want is not Regime.I:
+                return _deny("route", f"{self.regime.name} -> {want.name} goes through I "
+                                      "(land on the pipe first)")
+            return self._enter(tel)
+        # In I or PLAN, leaving toward N or R.
+        if self.state is State.PLAN:
+            return _deny("plan", f"plan {self.plan.name if self.plan else ''} running "
+                                 "(abort it first)")
+        position = TOP if want is Regime.N else BOTTOM
+        refusal = self._first(
+            self._guard_fresh(tel),
+            self._guard_at(position, self.p.end_tolerance, "end", tel),
+            self._guard_static(tel),
+            self._guard_collective(tel) if want is Regime.R else None,
+        )
+        if refusal is not None:
+            return refusal
+        self.target = want
+        self.state = State.RAMP_OUT
+        self.ramp = Ramp(self.push(tel.t), self._handover_push(want, tel), tel.t, self.p.ramp_s)
+        self.reference = Reference.hold(self.reference.at(tel.t)[0], tel.t)
+        self._text(MAV_SEVERITY_INFO, f"leaving I toward {want.name}: ramping the push down")
+        return ACCEPTED
+
+    def _enter(self, tel: Telemetry) -> Decision:
+        source = self.regime
+        position = TOP if source is Regime.N else BOTTOM
+        refusal = self._first(
+            self._guard_autopilot(source, tel),
+            self._guard_armed(tel),
+            self._guard_fresh(tel),
+            self._guard_push(),
+            self._guard_at(position, self.p.landing_tolerance, "contact", tel),
+            self._guard_static(tel),
+            self._guard_collective(tel) if source is Regime.R else None,
+        )
+        if refusal is not None:
+            return refusal
+        self.target = source
+        self.state = State.ENTER
+        handover = self._handover_push(source, tel)
+        self.ramp = Ramp(handover, handover, tel.t, 0.0)
+        self.reference = Reference.hold(tel.phi, tel.t)
+        self._frames.clear()
+        self._mode_sent_t = None
+        self._mode_first_t = tel.t
+        self._text(MAV_SEVERITY_INFO, f"entering I from {source.name}: streaming")
+        return ACCEPTED
+
+    def request_plan(self, kind: float, rate_deg_s: float, direction: float,
+                     tel: Telemetry) -> Decision:
+        """MAV_CMD_USER_1: param1 kind, param2 rate (deg/s), param3 direction."""
+        if self.state is State.PLAN:
+            return _busy(f"plan {self.plan.name if self.plan else ''} running")
+        if self.state in BUSY_STATES:
+            return _busy(f"transition in progress ({self.state.value})")
+        if self.state is not State.I:
+            return _deny("state", f"plans run in I; node is in {self.regime.name}")
+        try:
+            plan = make_plan(kind, rate_deg_s, direction, tel.phi, self.p.max_rate_deg_s,
+                             self.p.landing_tolerance)
+        except PlanRefusedError as exc:
+            return _deny(exc.guard, exc.reason)
+        refusal = self._first(self._guard_fresh(tel), self._guard_armed(tel),
+                              self._guard_static(tel), self._guard_collective(tel))
+        if refusal is not None:
+            return refusal
+        self._start_plan(plan, tel)
+        self._text(MAV_SEVERITY_INFO, f"PLAN: {plan.name} at {rate_deg_s:g} deg/s dir "
+                                      f"{plan.direction:+d} to {_deg(plan.end):.0f} deg")
+        return ACCEPTED
+
+    def _start_plan(self, plan: Plan, tel: Telemetry) -> None:
+        self.plan = plan
+        self.plan_completed = False
+        self._settle_t = None
+        self.state = State.PLAN
+        self.reference = Reference(tel.phi, plan.end, plan.rate, tel.t)
+        self.events.append(("plan", plan, False))
+
+    def request_abort(self, tel: Telemetry) -> Decision:
+        """MAV_CMD_USER_2: hold the current angle."""
+        if self.state is State.I:
+            return ACCEPTED  # nothing running: already holding
+        if self.state is not State.PLAN:
+            return _deny("plan", "no plan running")
+        angle = tel.phi if math.isfinite(tel.phi) else self.reference.at(tel.t)[0]
+        self.reference = Reference.hold(angle, tel.t)
+        self.state = State.I
+        self.plan_completed = False
+        self.events.append(("plan", None, False))
+        self._text(MAV_SEVERITY_NOTICE, f"PLAN: aborted, holding {_deg(angle):.1f} deg")
+        return ACCEPTED
+
+    # --- inputs from the autopilot ----------------------------------------------------------
+    def adopt(self, plan: Plan | None) -> None:
+        """Found the autopilot already in INSPECT (node restarted): resume at the next sample,
+        continuing `plan` (from the saved state) or holding where the vehicle is."""
+        self._adopt = plan
+
+    def autopilot(self, tel: Telemetry) -> None:
+        """The autopilot's mode or armed flag (HEARTBEAT) may have changed."""
+        if tel.mode is None:
+            return
+        in_inspect = tel.mode == CopterMode.INSPECT
+        if self.state is State.ENTER:
+            if in_inspect and tel.armed:
+                self.state = State.RAMP_IN
+                self.ramp = Ramp(self.ramp.end, self.p.contact_push_n, tel.t, self.p.ramp_s)
+                self.reference = Reference.hold(tel.phi, tel.t)
+                self.events.append(("reset", 0.0))
+                self._text(MAV_SEVERITY_INFO, "autopilot in INSPECT: ramping the push")
+            elif not tel.armed or regime_of_mode(tel.mode) is not self.target:
+                self._fall_back(tel, f"autopilot changed to mode {tel.mode} during entry")
+            return
+        if self.state is State.EXIT:
+            if not in_inspect and regime_of_mode(tel.mode) is self.target:
+                self.state = State.N if self.target is Regime.N else State.R
+                self._text(MAV_SEVERITY_INFO, f"left I: node in {self.target.name}")
+            elif not tel.armed:
+                self._fall_back(tel, "vehicle disarmed")
+            return
+        if self.state in STREAMING_STATES:
+            if not in_inspect:
+                self._fall_back(tel, f"autopilot left INSPECT (mode {tel.mode})")
+            elif not tel.armed:
+                self._fall_back(tel, "vehicle disarmed")
+            return
+        # Idle in N or R: follow the autopilot (the pilot's mode switch is authoritative).
+        if in_inspect:
+            if tel.armed and self._adopt is False:
+                self._adopt = None  # hold where the vehicle is (no saved plan known)
+            return
+        self.state = State.R if regime_of_mode(tel.mode) is Regime.R else State.N
+
+    def _fall_back(self, tel: Telemetry, why: str) -> None:
+        was_plan = self.state is State.PLAN
+        mode = tel.mode if tel.mode is not None else 0
+        self.state = State.R if regime_of_mode(mode) is Regime.R else State.N
+        self._adopt = False
+        if was_plan:
+            self.events.append(("plan", None, False))
+        self._text(MAV_SEVERITY_WARNING, f"{why}: stream stopped, node in {self.state.value}")
+
+    def mode_refused(self, custom_mode: int, why: str, tel: Telemetry) -> None:
+        """The autopilot answered our DO_SET_MODE with something other than ACCEPTED."""
+        if self.state is State.ENTER and custom_mode == CopterMode.INSPECT:
+            self._fall_back(tel, f"autopilot refused INSPECT ({why})")
+        elif self.state is State.EXIT:
+            self._back_to_contact(tel, f"autopilot refused mode {custom_mode} ({why})")
+
+    def _back_to_contact(self, tel: Telemetry, why: str) -> None:
+        self.state = State.RAMP_IN
+        self.ramp = Ramp(self.push(tel.t), self.p.contact_push_n, tel.t, self.p.ramp_s)
+        self._text(MAV_SEVERITY_ERROR, f"{why}: staying in I")
+
+    def autopilot_reset(self) -> None:
+        """The autopilot rebooted (time_boot_ms went back) or the link was lost and back."""
+        self._last_t = None
+        self._last_frame_t = None
+        self._static_since = None
+        self._frames.clear()
+
+    def link_lost(self, tel: Telemetry) -> None:
+        """No autopilot HEARTBEAT for the link timeout: stop, forget the timing."""
+        if self.streaming:
+            self._fall_back(tel, "autopilot link lost")
+        self._adopt = False
+        self.autopilot_reset()
+
+    def sample(self, tel: Telemetry) -> None:
+        """One valid (finite) attitude sample at autopilot time tel.t."""
+        t = tel.t
+        if abs(tel.phi_dot) <= self.p.static_rate:
+            if self._static_since is None:
+                self._static_since = t
+        else:
+            self._static_since = None
+        gap_frame = None if self._last_frame_t is None else t - self._last_frame_t
+        self._last_t = t
+        if self._adopt is not False:
+            self._do_adopt(tel)
+            return
+        state = self.state
+        if state not in STREAMING_STATES:
+            return
+        # A gap in our own stream longer than the autopilot's timeout: it has been in HOLD,
+        # applying the RC collective with no differential. Resume from there, bumplessly.
+        if gap_frame is not None and gap_frame >= self.p.hold_gap_s and state is not State.ENTER:
+            self._resume_after_hold(tel)
+            state = self.state
+        if state is State.ENTER:
+            self._step_enter(tel)
+        elif state is State.RAMP_IN:
+            if self.ramp.done(t):
+                self.state = State.I
+                self._text(MAV_SEVERITY_INFO, "in I: contact push reached, holding")
+        elif state is State.PLAN:
+            self._step_plan(tel)
+        elif state is State.RAMP_OUT:
+            if self.ramp.done(t):
+                self.state = State.EXIT
+                self._mode_sent_t = None
+                self._mode_first_t = t
+                self._command_exit_mode(t)
+        elif state is State.EXIT:
+            self._retry_mode(t, self._exit_mode())
+
+    def _exit_mode(self) -> int:
+        return int(CopterMode.REVERSE) if self.target is Regime.R else self.p.normal_mode
+
+    def _command_exit_mode(self, t: float) -> None:
+        self._mode_sent_t = t
+        self.events.append(("mode", self._exit_mode()))
+
+    def _retry_mode(self, t: float, mode: int) -> None:
+        if t - self._mode_first_t > self.p.mode_timeout_s:
+            if self.state is State.ENTER:
+                self._fall_back_enter(t)
+            else:
+                self.state = State.RAMP_IN
+                self.ramp = Ramp(self.ramp.end, self.p.contact_push_n, t, self.p.ramp_s)
+                self._text(MAV_SEVERITY_ERROR, f"autopilot did not change to mode {mode} in "
+                                               f"{self.p.mode_timeout_s:g} s: staying in I")
+            return
+        if self._mode_sent_t is not None and t - self._mode_sent_t >= self.p.mode_retry_s:
+            self._mode_sent_t = t
+            self.events.append(("mode", mode))
+
+    def _fall_back_enter(self, t: float) -> None:
+        self.state = State.N if self.target is Regime.N else State.R
+        self._text(MAV_SEVERITY_ERROR, f"autopilot did not enter INSPECT in "
+                                       f"{self.p.mode_timeout_s:g} s: node in {self.state.value}")
+
+    def _step_enter(self, tel: Telemetry) -> None:
+        t = tel.t
+        # Not in I yet: the reference follows the vehicle so nothing winds up.
+        self.reference = Reference.hold(tel.phi, t)
+        if self._mode_sent_t is None:  # frames not yet enough (see frame_sent)
+            if t - self._mode_first_t > self.p.mode_timeout_s:
+                self._fall_back_enter(t)
+            return
+        self._retry_mode(t, int(CopterMode.INSPECT))
+
+    def _step_plan(self, tel: Telemetry) -> None:
+        t = tel.t
+        plan = self.plan
+        if plan is None or not self.reference.done(t):
+            return
+        if self._settle_t is None:
+            self._settle_t = t
+        if abs(tel.phi - plan.end) <= self.p.end_tolerance:
+            self.state = State.I
+            self.plan_completed = True
+            self.events.append(("plan", plan, True))
+            self._text(MAV_SEVERITY_INFO, f"PLAN: {plan.name} complete at "
+                                          f"{_deg(tel.phi):.1f} deg")
+        elif t - self._settle_t > self.p.settle_timeout_s:
+            self.state = State.I
+            self.plan_completed = False
+            self.events.append(("plan", None, False))
+            self._text(MAV_SEVERITY_WARNING, f"PLAN: {plan.name} ended off target, error "
+                                             f"{_deg(tel.phi - plan.end):.1f} deg")
+
+    def _resume_after_hold(self, tel: Telemetry) -> None:
+        t = tel.t
+        hold = self.p.hold_push(tel.rc_throttle) if tel.rc_throttle is not None else 0.0
+        self.events.append(("reset", 0.0))
+        if self.state in (State.I, State.PLAN, State.RAMP_IN):
+            self.ramp = Ramp(hold, self.p.contact_push_n, t, self.p.ramp_s)
+            if self.state is State.PLAN:
+                self.reference.restart(tel.phi, t)
+            else:
+                # PLAN keeps going while the push ramps back (HOLD kept contact).
+                self.reference = Reference.hold(tel.phi, t)
+                self.state = State.RAMP_IN
+        elif self.state is State.RAMP_OUT:
+            self.ramp = Ramp(hold, self.ramp.end, t, self.p.ramp_s)
+            self.reference = Reference.hold(tel.phi, t)
+        self._text(MAV_SEVERITY_NOTICE, f"stream resumed after HOLD at "
+                                        f"{_deg(tel.phi):.1f} deg")
+
+    def _do_adopt(self, tel: Telemetry) -> None:
+        plan = self._adopt if isinstance(self._adopt, Plan) else None
+        self._adopt = False
+        if tel.mode != CopterMode.INSPECT or not tel.armed:
+            return
+        t = tel.t
+        hold = self.p.hold_push(tel.rc_throttle) if tel.rc_throttle is not None else 0.0
+        self.ramp = Ramp(min(hold, self.p.contact_push_n), self.p.contact_push_n, t,
+                         self.p.ramp_s)
+        self.events.append(("reset", 0.0))
+        if plan is not None:
+            self.plan = plan
+            self.plan_completed = False
+            self._settle_t = None
+            self.state = State.PLAN
+            self.reference = Reference(tel.phi, plan.end, plan.rate, t)
+            self._text(MAV_SEVERITY_NOTICE, f"resumed in INSPECT: plan {plan.name} from "
+                                            f"{_deg(tel.phi):.1f} to {_deg(plan.end):.0f} deg")
+        else:
+            self.state = State.RAMP_IN
+            self.reference = Reference.hold(tel.phi, t)
+            self._text(MAV_SEVERITY_NOTICE, f"resumed in INSPECT: holding "
+                                            f"{_deg(tel.phi):.1f} deg")
+
+    def _text(self, severity: int, text: str) -> None:
+        self.events.append(("text", severity, text))
+
+
+def hold_push_function(curve: Any, motors: int = 4) -> Callable[[float], float]:
+    """RC3 -> the push (N, toward the pipe) of the autopilot's HOLD: every motor at
+    hold_pwm(RC3), so the push is -motors * force_for_pwm(hold_pwm(RC3))."""
+    from .protocol import hold_pwm
+
+    def push(rc_throttle: float) -> float:
+        return -motors * curve.force_for_pwm(hold_pwm(rc_throttle))
+
+    return push
+
+
+def params_from(cfg: Any, companion: Any, max_push_n: float, curve: Any) -> Params:
+    """Params from the vehicle Config and the companion settings (see link/settings.py)."""
+    v = cfg.vehicle
+    g = companion.guards
+    return Params(
+        weight_n=v.weight_n,
+        contact_push_n=cfg.inspection.contact_margin * v.weight_n,
+        max_push_n=max_push_n,
+        max_rate_deg_s=cfg.inspection.max_rate_deg_s,
+        ramp_s=cfg.inspection.collective_ramp_s,
+        landing_tolerance=math.radians(g.landing_tolerance_deg),
+        end_tolerance=math.radians(g.end_tolerance_deg),
+        static_rate=math.radians(g.static_rate_deg_s),
+        static_time_s=g.static_time_s,
+        mode_retry_s=g.mode_retry_s,
+        mode_timeout_s=g.mode_timeout_s,
+        settle_timeout_s=g.settle_timeout_s,
+        hold_gap_s=companion.autopilot.inspect_timeout_ms / 1000.0,
+        normal_mode=companion.autopilot.normal_mode,
+        hold_push=hold_push_function(curve),
+    )

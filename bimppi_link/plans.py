@@ -1,0 +1,155 @@
+"""Inspection plans -> reference angle over time. Pure: no I/O, no clock of its own.
+
+Angles are the unwrapped roll about the pipe (rad): 0 (mod 2 pi) is the vehicle on top of the
+pipe, pi (mod 2 pi) hanging below it. A plan is a straight ramp of the reference at the
+commanded rate a from where the vehicle *is* to an end angle that is always a landing
+position (top or bottom), then a hold there:
+
+    full perimeter   top (or bottom) -> the same position one turn on   (end = anchor + d 2 pi)
+    top -> bottom    top -> bottom                                        (end = anchor + d pi)
+    bottom -> top    bottom -> top                                        (end = anchor + d pi)
+
+with d = +1 or -1 the direction and `anchor` the landing angle nearest the vehicle (so the
+end is exact even if the vehicle sits a little off it). The time is the autopilot's clock
+(ATTITUDE.time_boot_ms), so a plan runs right under SITL --speedup.
+
+`Reference.restart` re-anchors a ramp at the current angle (after a stream loss, a HOLD, or
+a node restart) keeping the end: the vehicle is never asked to jump.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .plant import TWO_PI, wrap_pi
+from .protocol import PLAN_NAMES, PlanKind
+
+TOP = 0.0
+BOTTOM = math.pi
+
+
+class PlanRefusedError(ValueError):
+    """A plan request that cannot be honoured; `guard` names the check that failed."""
+
+    def __init__(self, guard: str, reason: str) -> None:
+        self.guard = guard
+        self.reason = reason
+        super().__init__(f"{guard}: {reason}")
+
+
+def nearest_equivalent(position: float, phi: float) -> float:
+    """The angle position + 2 pi k closest to `phi` (position: TOP or BOTTOM)."""
+    return position + TWO_PI * round((phi - position) / TWO_PI)
+
+
+def distance_to(position: float, phi: float) -> float:
+    """rad, >= 0: how far `phi` is from the nearest copy of `position`."""
+    return abs(wrap_pi(phi - position))
+
+
+def landing_position(phi: float, tolerance: float) -> float | None:
+    """TOP or BOTTOM if `phi` is within `tolerance` of it, else None."""
+    if distance_to(TOP, phi) <= tolerance:
+        return TOP
+    if distance_to(BOTTOM, phi) <= tolerance:
+        return BOTTOM
+    return None
+
+
+def position_name(position: float | None) -> str:
+    return {TOP: "top", BOTTOM: "bottom"}.get(position, "off a landing position")  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Plan:
+    kind: PlanKind
+    rate: float  # rad/s, > 0
+    direction: int  # +1 or -1
+    end: float  # rad, unwrapped
+
+    @property
+    def name(self) -> str:
+        return PLAN_NAMES[self.kind]
+
+    @property
+    def end_position(self) -> float:
+        """TOP or BOTTOM: where the vehicle is when the plan is done."""
+        return TOP if distance_to(TOP, self.end) < 1.0 else BOTTOM
+
+
+def make_plan(kind: int | float, rate_deg_s: float, direction: float, phi: float,
+              max_rate_deg_s: float, tolerance: float) -> Plan:
+    """Validate a MAV_CMD_USER_1 request against the vehicle's angle `phi` and build the plan.
+
+    Raises PlanRefusedError naming the first failed check; nothing else is changed.
+    """
+    if not (isinstance(kind, int | float) and math.isfinite(kind)) \
+            or int(kind) != kind or int(kind) not in {k.value for k in PlanKind}:
+        raise PlanRefusedError("kind", f"plan kind {kind!r} unknown (0 full, 1 top-bottom, "
+                                  f"2 bottom-top)")
+    plan_kind = PlanKind(int(kind))
+    if not math.isfinite(rate_deg_s) or rate_deg_s <= 0.0:
+        raise PlanRefusedError("rate", f"rate {rate_deg_s!r} deg/s must be > 0")
+    if rate_deg_s > max_rate_deg_s:
+        raise PlanRefusedError("rate", f"rate {rate_deg_s:g} deg/s above the maximum "
+                                  f"{max_rate_deg_s:g} deg/s")
+    if direction not in (1, -1, 1.0, -1.0):
+        raise PlanRefusedError("direction", f"direction {direction!r} must be +1 or -1")
+    if not math.isfinite(phi):
+        raise PlanRefusedError("fresh", "no valid roll angle")
+    d = 1 if direction > 0 else -1
+    at = landing_position(phi, tolerance)
+    if plan_kind is PlanKind.FULL_PERIMETER:
+        if at is None:
+            raise PlanRefusedError("start", f"full perimeter starts at the top or the bottom; "
+                                       f"roll is {math.degrees(wrap_pi(phi)):.1f} deg")
+        end = nearest_equivalent(at, phi) + d * TWO_PI
+    else:
+        need = TOP if plan_kind is PlanKind.TOP_TO_BOTTOM else BOTTOM
+        if at != need:
+            raise PlanRefusedError("start", f"{PLAN_NAMES[plan_kind]} starts at the "
+                                       f"{position_name(need)}; vehicle is "
+                                       f"{position_name(at)} (roll "
+                                       f"{math.degrees(wrap_pi(phi)):.1f} deg)")
+        end = nearest_equivalent(need, phi) + d * math.pi
+    return Plan(plan_kind, math.radians(rate_deg_s), d, end)
+
+
+class Reference:
+    """phi_ref(t): a ramp from `start` toward `end` at `rate`, then a hold at `end`.
+
+    A hold is a Reference whose start equals its end. `at(t)` is cheap and allocation-free
+    apart from the returned tuple.
+    """
+
+    __slots__ = ("direction", "end", "rate", "start", "t0")
+
+    def __init__(self, start: float, end: float, rate: float, t0: float) -> None:
+        self.start = start
+        self.end = end
+        self.rate = abs(rate)
+        self.t0 = t0
+        self.direction = 0.0 if end == start or self.rate == 0.0 \
+            else math.copysign(1.0, end - start)
+
+    @classmethod
+    def hold(cls, angle: float, t0: float = 0.0) -> Reference:
+        return cls(angle, angle, 0.0, t0)
+
+    def restart(self, phi: float, t: float) -> None:
+        """Continue toward the same end from the angle `phi` at time t (no jump)."""
+        self.__init__(phi, self.end, self.rate, t)  # type: ignore[misc]
+
+    def done(self, t: float) -> bool:
+        return self.direction == 0.0 or \
+            self.rate * max(t - self.t0, 0.0) >= abs(self.end - self.start)
+
+    def at(self, t: float) -> tuple[float, float]:
+        """(phi_ref rad, phi_ref_dot rad/s) at autopilot time t (s)."""
+        if self.direction == 0.0:
+            return self.end, 0.0
+        travelled = self.rate * max(t - self.t0, 0.0)
+        if travelled >= abs(self.end - self.start):
+            return self.end, 0.0
+        return self.start + self.direction * travelled, self.direction * self.rate
