@@ -7,8 +7,13 @@ the contract's REVERSE and INSPECT, from protocol.CONTRACT_MODES.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import os
+import socket
+import time
+import types
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -88,7 +93,74 @@ def open_link(url: str, *, sysid: int, compid: int, baud: int = 115200) -> Any:
         kwargs["autoreconnect"] = True
     conn = mavutil.mavlink_connection(parsed.device, **kwargs)
     conn.WIRE_PROTOCOL_VERSION = "2.0"
+    if isinstance(conn, mavutil.mavudp):
+        conn.timeout = UDP_PEER_TIMEOUT_S  # forget peers silent this long (keeps >= 1)
+        conn.write = types.MethodType(_udp_write, conn)
+        with contextlib.suppress(OSError):  # room for bursts at 400 Hz plus telemetry
+            conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
     return conn
+
+
+def _udp_write(conn: Any, buf: bytes) -> None:
+    """pymavlink's mavudp.write stops at the first failing peer (a dead peer's ICMP error
+    surfaces on the next sendto); this one sends to every live peer independently."""
+    if not conn.udp_server:
+        with contextlib.suppress(OSError):
+            conn.port.sendto(buf, conn.destination_addr)
+        return
+    now = time.time()
+    for address in list(conn.clients):
+        if len(conn.clients) > 1 and conn.clients_last_alive.get(address, 0.0) \
+                + conn.timeout < now:
+            conn.clients.discard(address)
+            conn.clients_last_alive.pop(address, None)
+            continue
+        for _ in range(2):  # a pending ICMP error from an earlier send costs one retry
+            try:
+                conn.port.sendto(buf, address)
+                break
+            except OSError:
+                continue
+
+
+def _valid(msg: Any) -> bool:
+    t = msg.get_type()
+    return t != "BAD_DATA" and not t.startswith("UNKNOWN")
+
+
+UDP_PEER_TIMEOUT_S = 5.0
+_EMPTY = object()
+
+
+def recv_datagram(conn: Any) -> list[Any] | None:
+    """Every message of the next UDP datagram (None when there is none).
+
+    Unlike pymavlink's own receive, (1) a datagram's leftover bytes never prefix the next
+    datagram (MAVLink frames do not span datagrams; a junk tail would swallow a good frame),
+    and (2) a sender becomes a peer we send to only once it sent a valid MAVLink message
+    (junk on the port must not redirect or multiply our stream).
+    """
+    try:
+        data, addr = conn.port.recvfrom(65535)
+    except OSError as exc:
+        if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED) \
+                or isinstance(exc, socket.timeout):
+            return None
+        raise
+    parser = conn.mav
+    try:
+        msgs = parser.parse_buffer(data) or []
+    except Exception:  # a parser error is garbage, like a bad CRC
+        msgs = [mavlink.MAVLink_bad_data(bytearray(data[:16]), "parse error")]
+    if parser.buf_len():
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        msgs.append(mavlink.MAVLink_bad_data(bytearray(b""), "truncated datagram"))
+    if conn.udp_server and any(_valid(m) for m in msgs):
+        conn.clients.add(addr)
+        conn.clients_last_alive[addr] = time.time()
+    return msgs
 
 
 def load_signing_key(path: str | Path) -> bytes:

@@ -137,7 +137,8 @@ class Node:
                                             allow_unsigned_callback=lambda _mav, _msgid: True)
             self.signing = True
         self._tlog = self.logs.tlog_file()
-        if self._tlog is not None:
+        self._is_udp = {id(c): isinstance(c, mav.mavutil.mavudp) for c in self.links}
+        if self._tlog is not None and not self._is_udp[id(self.ap)]:
             self.ap.logfile = self._tlog  # received messages, pymavlink's .tlog records
 
         # Autopilot tracking.
@@ -207,6 +208,9 @@ class Node:
                 conn.close()
 
     def _drain(self, conn: Any) -> None:
+        if self._is_udp.get(id(conn)):
+            self._drain_udp(conn)
+            return
         for _ in range(2000):  # bounded: periodic work must still run under a flood
             try:
                 msg = conn.recv_msg()
@@ -220,6 +224,24 @@ class Node:
             except Exception as exc:
                 self._garbage(f"error handling {msg.get_type()}: {exc!r}")
 
+    def _drain_udp(self, conn: Any) -> None:
+        tlog = self._tlog if conn is self.ap else None
+        for _ in range(2000):
+            try:
+                msgs = mav.recv_datagram(conn)
+            except Exception as exc:
+                self._garbage(f"receive error: {exc!r}")
+                return
+            if msgs is None:
+                return
+            for msg in msgs:
+                try:
+                    if tlog is not None and msg.get_type() != "BAD_DATA":
+                        tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+                    self._handle(msg, conn)
+                except Exception as exc:
+                    self._garbage(f"error handling {msg.get_type()}: {exc!r}")
+
     def _garbage(self, why: str) -> None:
         self.stats.garbage += 1
         if self.stats.garbage <= 5 or self.stats.garbage % 1000 == 0:
@@ -228,7 +250,7 @@ class Node:
     # --- dispatch ---------------------------------------------------------------------------
     def _handle(self, msg: Any, conn: Any) -> None:
         mtype = msg.get_type()
-        if mtype == "BAD_DATA":
+        if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
             self.stats.garbage += 1
             return
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()

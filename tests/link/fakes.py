@@ -1,0 +1,129 @@
+"""A minimal contract autopilot for node-shell tests (the SITL vehicle is the real peer in
+tests/e2e; this one only needs to speak, so the node's MAVLink handling can be tested fast)."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import threading
+import time
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+mavutil.set_dialect("ardupilotmega")
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class FakeAutopilot:
+    """Sends HEARTBEAT and ATTITUDE to the node; records what the node sends back."""
+
+    def __init__(self, node_port: int, sysid: int = 1, rate_hz: float = 100.0) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{node_port}",
+                                               source_system=sysid, source_component=1)
+        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        self.sysid = sysid
+        self.rate = rate_hz
+        self.mode = 0
+        self.armed = True
+        self.roll = 0.0
+        self.boot_ms = 1000
+        self.received: list[Any] = []
+        self.frames: list[Any] = []
+        self.intervals: list[tuple[int, float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self.send_nan = False
+
+    def start(self) -> FakeAutopilot:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.conn.close()
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        period = 1.0 / self.rate
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + 0.2
+                base = mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | \
+                    (mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+                self.conn.mav.heartbeat_send(2, 3, base, self.mode, 4)
+            if now >= nxt:
+                nxt += period
+                self.boot_ms += int(period * 1000)
+                roll = math.nan if self.send_nan else self.roll
+                self.conn.mav.attitude_send(self.boot_ms, roll, 0.0, 0.0, 0.0, 0.0, 0.0)
+                self.conn.mav.rc_channels_send(self.boot_ms, 8, 1500, 1500, 1900, 1500, 1000,
+                                               *([0] * 13), 255)
+            while (m := self.conn.recv_msg()) is not None:
+                self._on(m)
+            time.sleep(0.001)
+
+    def _on(self, m: Any) -> None:
+        t = m.get_type()
+        if t == "BAD_DATA":
+            return
+        self.received.append(m)
+        if t == "SET_ACTUATOR_CONTROL_TARGET":
+            self.frames.append(m)
+        elif t == "COMMAND_LONG" and m.target_component == 1:
+            if m.command == mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                self.intervals.append((int(m.param1), m.param2))
+            elif m.command == mavutil.mavlink.MAV_CMD_DO_SET_MODE:
+                self.mode = int(m.param2)
+            self.conn.mav.command_ack_send(m.command, 0, 0, 0, m.get_srcSystem(),
+                                           m.get_srcComponent())
+
+    def of_type(self, name: str) -> list[Any]:
+        return [m for m in list(self.received) if m.get_type() == name]
+
+
+class Gcs:
+    """A ground station on the node's GCS port."""
+
+    def __init__(self, node_port: int, sysid: int = 255, key: bytes | None = None) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{node_port}",
+                                               source_system=sysid, source_component=190)
+        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        if key is not None:
+            # Accept what fails our key too, to see the node's (signed) refusal.
+            self.conn.setup_signing(key, sign_outgoing=True,
+                                    allow_unsigned_callback=lambda _mav, _id: True)
+
+    def command(self, target: tuple[int, int], command: int, *params: float,
+                timeout: float = 3.0) -> tuple[Any | None, list[str]]:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(target[0], target[1], command, 0, *p)
+        end = time.monotonic() + timeout
+        ack, texts = None, []
+        while time.monotonic() < end:
+            m = self.conn.recv_match(blocking=True, timeout=0.05)
+            if m is None:
+                if ack is not None:
+                    break
+                continue
+            if m.get_type() == "COMMAND_ACK" and m.command == command:
+                ack = m
+            elif m.get_type() == "STATUSTEXT":
+                texts.append(m.text)
+        return ack, texts
+
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+
+    def close(self) -> None:
+        self.conn.close()

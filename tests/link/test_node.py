@@ -1,0 +1,187 @@
+"""The node shell over real loopback sockets, against a minimal fake autopilot."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from bimppi_link import config
+from bimppi_link.link import settings as companion_settings
+from bimppi_link.link.logs import SAMPLE_HEADER
+from bimppi_link.link.node import Node
+from bimppi_link.protocol import COMPANION_COMPID, MAV_CMD_DO_SET_MODE, MAV_CMD_PLAN_START
+
+from .fakes import FakeAutopilot, Gcs, free_port
+
+KEY = bytes(range(32))
+
+
+class Harness:
+    def __init__(self, tmp: Path, sysid: int = 7, signing: bool = False) -> None:
+        self.ap_port, self.gcs_port = free_port(), free_port()
+        overrides: dict[str, object] = {
+            "link.autopilot_url": f"udpin:127.0.0.1:{self.ap_port}",
+            "link.gcs_url": f"udpin:127.0.0.1:{self.gcs_port}",
+            "logs.dir": str(tmp / "logs"),
+            "streams.attitude_hz": 100.0,
+        }
+        if signing:
+            keyfile = tmp / "key"
+            keyfile.write_bytes(KEY)
+            overrides["link.signing_key_file"] = str(keyfile)
+        self.node = Node(companion_settings.load(None, overrides), config.load())
+        self.thread = threading.Thread(target=self.node.run, daemon=True)
+        self.thread.start()
+        self.ap = FakeAutopilot(self.ap_port, sysid=sysid).start()
+        self.sysid = sysid
+        wait_for(lambda: self.node.sysid == sysid)
+
+    def close(self) -> None:
+        self.node.stop()
+        self.thread.join(5)
+        self.ap.stop()
+        self.node.close()
+
+
+def wait_for(cond, timeout: float = 5.0) -> None:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.01)
+    raise AssertionError("condition not met in time")
+
+
+@pytest.fixture
+def harness(tmp_path: Path) -> Iterator[Harness]:
+    h = Harness(tmp_path)
+    yield h
+    h.close()
+
+
+def test_identity_and_stream_requests(harness: Harness) -> None:
+    wait_for(lambda: harness.ap.of_type("HEARTBEAT"))
+    hb = harness.ap.of_type("HEARTBEAT")[-1]
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (7, COMPANION_COMPID)
+    assert hb.type == 18 and hb.custom_mode == 0  # ONBOARD_CONTROLLER, regime N
+    wait_for(lambda: {i for i, _ in harness.ap.intervals} >= {30, 65, 36, 140})
+    rates = dict(harness.ap.intervals)
+    assert rates[30] == pytest.approx(1e4)  # 100 Hz
+    assert hb.get_header().incompat_flags is not None
+    assert harness.ap.conn.mavlink20()
+
+
+def test_commands_obeyed_only_from_the_gcs_sysid(harness: Harness) -> None:
+    gcs = Gcs(harness.gcs_port, sysid=42)
+    ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 2)
+    assert ack is not None and ack.result == 2  # DENIED
+    assert any("sysid" in t for t in texts)
+    gcs.close()
+    gcs = Gcs(harness.gcs_port)
+    ack, _ = gcs.command((7, 1), MAV_CMD_DO_SET_MODE, 1, 2, timeout=0.5)
+    assert ack is None  # not addressed to us: not ours to answer
+    ack, _ = gcs.command((9, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 2, timeout=0.5)
+    assert ack is None
+    ack, texts = gcs.command((7, COMPANION_COMPID), 31999)
+    assert ack is not None and ack.result == 3 and any("unsupported" in t for t in texts)
+    ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_PLAN_START, 0, 6, 1)
+    assert ack is not None and ack.result == 2 and any("state" in t for t in texts)
+    gcs.close()
+
+
+def test_entry_streams_valid_frames(harness: Harness) -> None:
+    gcs = Gcs(harness.gcs_port)
+    time.sleep(0.7)  # static for the guard
+    harness.ap.roll = 0.05
+    ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 2)
+    assert ack is not None and ack.result == 0, texts
+    wait_for(lambda: harness.ap.mode == 51)
+    wait_for(lambda: len(harness.ap.frames) > 50)
+    frames = list(harness.ap.frames)
+    times = [f.time_usec for f in frames]
+    assert all(b > a for a, b in itertools.pairwise(times))
+    for f in frames:
+        assert (f.target_system, f.target_component, f.group_mlx) == (7, 1, 3)
+        assert all(-1.0 <= c <= 1.0 for c in f.controls[:4])
+        assert f.controls[7] == 0.0
+    assert frames[-1].controls[5] == pytest.approx(0.05, abs=1e-6)
+    # Non-finite attitude: no frames for it.
+    harness.ap.send_nan = True
+    time.sleep(0.2)
+    n = len(harness.ap.frames)
+    time.sleep(0.2)
+    assert len(harness.ap.frames) == n
+    harness.ap.send_nan = False
+    wait_for(lambda: len(harness.ap.frames) > n + 10)
+    gcs.close()
+    harness.node.logs.flush()
+    logs = list((Path(harness.node.settings.logs.dir)).glob("samples-*.csv"))
+    assert logs and logs[0].read_text().splitlines()[0] == SAMPLE_HEADER
+
+
+def test_garbage_does_not_stop_the_node(harness: Harness) -> None:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    junk = [os.urandom(n) for n in (1, 7, 40, 280, 600)] + [b"\xfd" * 300, b"\xfe\x09" * 100]
+    for _ in range(50):
+        for j in junk:
+            s.sendto(j, ("127.0.0.1", harness.gcs_port))
+            s.sendto(j, ("127.0.0.1", harness.ap_port))
+    s.close()
+    gcs = Gcs(harness.gcs_port)
+    for _ in range(3):  # a GCS retries a command (the flood may have overrun the socket)
+        ack, _ = gcs.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 0, timeout=1.0)
+        if ack is not None:
+            break
+    assert ack is not None and ack.result == 0
+    gcs.close()
+    assert harness.thread.is_alive()
+    assert harness.node.stats.garbage > 0
+    assert len(harness.node.gcs.clients) == 1  # junk senders never became peers
+
+
+def test_reboot_re_requests_streams(harness: Harness) -> None:
+    wait_for(lambda: len(harness.ap.intervals) >= 4)
+    n = len(harness.ap.intervals)
+    harness.ap.boot_ms = 10  # the autopilot restarted
+    wait_for(lambda: len(harness.ap.intervals) >= n + 4)
+
+
+def test_signing(tmp_path: Path) -> None:
+    h = Harness(tmp_path, signing=True)
+    try:
+        unsigned = Gcs(h.gcs_port)
+        ack, texts = unsigned.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 0)
+        assert ack is not None and ack.result == 2 and any("unsigned" in t for t in texts)
+        unsigned.close()
+        wrong = Gcs(h.gcs_port, key=bytes(32))
+        ack, texts = wrong.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 0)
+        assert ack is not None and ack.result == 2 and any("bad signature" in t for t in texts)
+        wrong.close()
+        good = Gcs(h.gcs_port, key=KEY)
+        ack, texts = good.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 0)
+        assert ack is not None and ack.result == 0, texts
+        good.close()
+    finally:
+        h.close()
+
+
+def test_sample_age_and_compute_reported(harness: Harness) -> None:
+    gcs = Gcs(harness.gcs_port)
+    gcs.heartbeat()
+    end = time.monotonic() + 3
+    names = set()
+    while time.monotonic() < end and not {"LNK_RATE", "LNK_AGE", "LNK_CMP", "LNK_MISS"} <= names:
+        m = gcs.conn.recv_match(type="NAMED_VALUE_FLOAT", blocking=True, timeout=0.2)
+        if m is not None:
+            names.add(m.name)
+            assert math.isfinite(m.value)
+    assert {"LNK_RATE", "LNK_AGE", "LNK_CMP", "LNK_MISS"} <= names
+    gcs.close()
