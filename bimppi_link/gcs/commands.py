@@ -223,3 +223,51 @@ def interpret_ack(command: Command, result: int | None, reason: str | None) -> V
             MAV_RESULT_TEMPORARILY_REJECTED: ExitCode.BUSY}.get(result, ExitCode.FAILED)
     because = f": {reason}" if reason else " (no reason given)"
     return Verdict(code, result, reason, f"{command.label}: {name}{because}")
+
+
+# --- STATUSTEXT reassembly ------------------------------------------------------------------
+STATUSTEXT_CHUNK = 50
+
+
+class TextAssembler:
+    """MAVLink 2 long STATUSTEXT: chunks share a non-zero `id` and count up in `chunk_seq`;
+    the text ends with a chunk shorter than 50 bytes. `push` returns the whole text when
+    it is complete (a lone chunk with id 0 is complete at once), else None."""
+
+    def __init__(self, max_pending: int = 16) -> None:
+        self.pending: dict[tuple[int, int, int], list[bytes]] = {}
+        self.max_pending = max_pending
+
+    def push(self, sysid: int, compid: int, raw: bytes | str, text_id: int = 0,
+             chunk_seq: int = 0) -> str | None:
+        data = raw.encode("utf-8", "replace") if isinstance(raw, str) else bytes(raw)
+        end = data.find(b"\x00")
+        last = end >= 0 or len(data) < STATUSTEXT_CHUNK
+        data = data[:end] if end >= 0 else data
+        if not text_id:
+            return data.decode("utf-8", "replace").strip()
+        key = (sysid, compid, text_id)
+        parts = self.pending.setdefault(key, [])
+        if chunk_seq != len(parts):  # lost or out-of-order chunk: restart at this one
+            parts.clear()
+            if chunk_seq != 0:
+                parts.append(b"...")
+        parts.append(data)
+        if len(self.pending) > self.max_pending:
+            self.pending.pop(next(iter(self.pending)))
+        if not last:
+            return None
+        self.pending.pop(key, None)
+        return b"".join(parts).decode("utf-8", "replace").strip()
+
+    def push_msg(self, msg: object) -> str | None:
+        m: object = msg
+        return self.push(m.get_srcSystem(), m.get_srcComponent(),  # type: ignore[attr-defined]
+                         _raw_text(m.text), int(getattr(m, "id", 0) or 0),  # type: ignore
+                         int(getattr(m, "chunk_seq", 0) or 0))
+
+
+def _raw_text(text: object) -> bytes:
+    if isinstance(text, bytes | bytearray):
+        return bytes(text)
+    return str(text).encode("utf-8", "replace")

@@ -32,20 +32,23 @@ from ..protocol import (
     regime_of_mode,
     throttle_fraction,
 )
-from .commands import Text
+from .commands import Text, TextAssembler
 
 RATE_WINDOW_S = 3.0
 LINK_TIMEOUT_S = 3.0  # no HEARTBEAT for this long: the component is shown as lost
 TEXT_HISTORY = 6
 
-# NAMED_VALUE_FLOAT names the companion may send (10 characters at most); anything else
-# it sends is shown under "companion values" as it comes.
-NVF_PHI = ("phi", "phi_rad")
-NVF_PHI_REF = ("phi_ref", "phiref", "ref")
-NVF_TORQUE = ("torque", "tau", "torque_nm")
-NVF_DROPPED = ("dropped", "drops", "drop", "rejected", "frames_drp", "drop_frm")
-NVF_AGE = ("age_ms", "sample_age", "age")
-NVF_LOOP = ("loop_us", "compute_us", "lat_p99", "p99_us")
+# NAMED_VALUE_FLOAT names the companion sends once a second (`bimppi link`): loop rate,
+# sample age mean/max (ms), compute time mean/max (us), missed samples, frames sent.
+# LNK_PHI / LNK_REF / LNK_TAU (rad, rad, N m) are read when the companion sends them.
+# Anything else is shown under "companion values" as it comes.
+NVF_PHI = ("lnk_phi", "phi")
+NVF_PHI_REF = ("lnk_ref", "phi_ref")
+NVF_TORQUE = ("lnk_tau", "torque")
+# NAMED_VALUE_INT from the autopilot (the SITL vehicle; patched firmware if it has them):
+# ACT_OK accepted frames, ACT_<reason> frames dropped for each FrameRejection reason.
+NVI_ACCEPTED = "ACT_OK"
+NVI_REJECTED_PREFIX = "ACT_"
 
 _STOCK_MODES = {int(m): m.name for m in CopterMode}
 _STOCK_MODES.update({3: "AUTO", 6: "RTL", 7: "CIRCLE", 11: "DRIFT", 13: "SPORT",
@@ -109,7 +112,10 @@ class Status:
     echo_age_ms: float | None = None
     echo_time_usec: int | None = None
     frames_seen: int = 0  # SET_ACTUATOR_CONTROL_TARGET frames the GCS saw (if routed)
-    dropped: float | None = None  # the companion's / autopilot's own count, if it sends one
+    dropped: int | None = None  # frames the autopilot dropped (NAMED_VALUE_INT ACT_*)
+    rejections: dict[str, int] = field(default_factory=dict)
+    accepted_frames: int | None = None
+    ap_values: dict[str, int] = field(default_factory=dict)  # every NAMED_VALUE_INT
     stream_lost_events: int = 0
     values: dict[str, float] = field(default_factory=dict)  # every NAMED_VALUE_FLOAT
     texts: deque[Text] = field(default_factory=lambda: deque(maxlen=TEXT_HISTORY))
@@ -122,6 +128,7 @@ class StatusModel:
 
     def __init__(self, sysid: int | None = None) -> None:
         self.status = Status(sysid=sysid)
+        self.assembler = TextAssembler()
 
     # -- input -----------------------------------------------------------------------------
     def feed(self, msg: Any, now: float) -> None:
@@ -221,11 +228,24 @@ class StatusModel:
             st.phi_ref = value
         elif low in NVF_TORQUE:
             st.torque = value
-        elif low in NVF_DROPPED:
-            st.dropped = value
+
+    def _on_named_value_int(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
+        if src_comp != AUTOPILOT_COMPID:
+            return
+        name = _clean_text(msg.name)
+        if not name:
+            self.status.garbage += 1
+            return
+        st = self.status
+        st.ap_values[name] = int(msg.value)
+        if name == NVI_ACCEPTED:
+            st.accepted_frames = int(msg.value)
+        elif name.startswith(NVI_REJECTED_PREFIX):
+            st.rejections[name[len(NVI_REJECTED_PREFIX):].lower()] = int(msg.value)
+            st.dropped = sum(st.rejections.values())
 
     def _on_statustext(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
-        text = _clean_text(msg.text)
+        text = self.assembler.push_msg(msg)
         if not text:
             return
         self.status.texts.append(Text(now, src_comp, int(msg.severity), text))
@@ -293,15 +313,30 @@ def format_status(model: StatusModel, now: float) -> list[str]:
         lines.append(f"stream  {echo}   frame age {age}")
     else:
         lines.append("stream  ? (no ACTUATOR_CONTROL_TARGET echo yet)")
-    dropped = f"{st.dropped:.0f}" if st.dropped is not None else "?"
-    lines.append(f"dropped frames {dropped}   stream-lost events {st.stream_lost_events}"
-                 f"   unusable messages {st.garbage}")
-    rates = model.rates()
-    shown = [f"{k} {v:.0f}/s" for k, v in rates.items() if v > 0]
-    lines.append("rates  " + ("  ".join(shown) if shown else "none"))
-    if st.values:
-        lines.append("companion values  " + "  ".join(f"{k}={v:.4g}"
-                                                      for k, v in sorted(st.values.items())))
+    v = st.values
+    if "LNK_RATE" in v:
+        lines.append(
+            f"companion loop {v['LNK_RATE']:.0f} Hz   sample age {v.get('LNK_AGE', math.nan):.1f}"
+            f"/{v.get('LNK_AGEX', math.nan):.1f} ms   compute {v.get('LNK_CMP', math.nan):.0f}"
+            f"/{v.get('LNK_CMPX', math.nan):.0f} us (mean/max)   missed "
+            f"{v.get('LNK_MISS', math.nan):.0f}   frames sent {v.get('LNK_FRMS', math.nan):.0f}")
+    if st.dropped is not None:
+        why = ", ".join(f"{k} {n}" for k, n in sorted(st.rejections.items()) if n)
+        ok = f"accepted {st.accepted_frames}   " if st.accepted_frames is not None else ""
+        lines.append(f"autopilot frames {ok}dropped {st.dropped}" + (f" ({why})" if why else ""))
+    else:
+        lines.append("autopilot frames dropped ? (no counters from the autopilot)")
+    lines.append(f"stream-lost events {st.stream_lost_events}   unusable messages {st.garbage}")
+    shown = [f"{k} {r:.0f}/s" for k, r in model.rates().items() if r > 0]
+    lines.append("rates")
+    for i in range(0, len(shown), 4):
+        lines.append("  " + "  ".join(shown[i:i + 4]))
+    if not shown:
+        lines.append("  none")
+    shown_values = {k: x for k, x in v.items() if not k.startswith("LNK_")}
+    if shown_values:
+        lines.append("companion values  " + "  ".join(f"{k}={x:.4g}"
+                                                      for k, x in sorted(shown_values.items())))
     lines.append("messages:")
     lines.extend(f"  {_age(t.t, now):>10}  {_source(t.compid):>9}  {t.text}"
                  for t in st.texts)

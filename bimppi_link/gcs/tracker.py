@@ -7,15 +7,17 @@ from __future__ import annotations
 from typing import Any
 
 from ..protocol import COMPANION_COMPID, GCS_COMPID, MAV_RESULT_ACCEPTED
-from .commands import MAV_RESULT_IN_PROGRESS, Command, Text, Verdict, interpret_ack, pick_reason
+from .commands import (
+    MAV_RESULT_IN_PROGRESS,
+    Command,
+    Text,
+    TextAssembler,
+    Verdict,
+    interpret_ack,
+    pick_reason,
+)
 
 REASON_GRACE_S = 0.5  # after a refusal, how long to wait for the STATUSTEXT that explains it
-
-
-def text_of(raw: Any) -> str:
-    if isinstance(raw, bytes | bytearray):
-        raw = bytes(raw).decode("utf-8", "replace")
-    return str(raw).split("\x00", 1)[0].strip()
 
 
 def ack_is_for_us(ack: Any, gcs_sysid: int) -> bool:
@@ -37,6 +39,7 @@ class AckTracker:
         self.result: int | None = None
         self.result_at: float | None = None
         self.verdict: Verdict | None = None
+        self.assembler = TextAssembler()
 
     @property
     def done(self) -> bool:
@@ -50,7 +53,7 @@ class AckTracker:
                 return
             kind = msg.get_type()
             if kind == "STATUSTEXT":
-                text = text_of(msg.text)
+                text = self.assembler.push_msg(msg)
                 if text:
                     self.texts.append(Text(now, msg.get_srcComponent(), int(msg.severity), text))
             elif (kind == "COMMAND_ACK" and self.result is None

@@ -126,3 +126,37 @@ def test_non_finite_values_are_not_shown_as_numbers() -> None:
     model.feed(message(S, AUTOPILOT_COMPID, "attitude", 0, math.inf, 0, 0, 0, 0, 0), 0.0)
     assert model.status.phi_ref is None and model.status.roll is None
     assert "nan" not in "\n".join(format_status(model, 0.0)).lower()
+
+
+def test_long_statustext_is_reassembled() -> None:
+    from bimppi_link.gcs.commands import TextAssembler
+
+    text = "PLAN_START refused: rate: rate 100 deg/s above the maximum 20 deg/s"
+    chunks = [text[i:i + 50].encode() for i in range(0, len(text), 50)]
+    a = TextAssembler()
+    assert a.push(1, 191, chunks[0], 7, 0) is None
+    assert a.push(1, 191, chunks[1], 7, 1) == text
+    assert a.push(1, 191, b"short", 0, 0) == "short"
+    assert a.push(1, 191, b"x" * 50, 0, 0) == "x" * 50  # id 0: never waits
+    assert a.push(1, 191, chunks[1], 9, 1) == "..." + text[50:]  # lost first chunk
+
+
+def test_long_statustext_through_the_model() -> None:
+    model = StatusModel()
+    text = "mode I refused: landing: roll 40 deg is not within 15 deg of the top or bottom"
+    for seq, i in enumerate(range(0, len(text), 50)):
+        model.feed(message(S, COMPANION_COMPID, "statustext", 4, text[i:i + 50].encode(), 3,
+                           seq), 0.0)
+    assert [t.text for t in model.status.texts] == [text]
+
+
+def test_autopilot_frame_counters() -> None:
+    model = StatusModel()
+    for name, value in ((b"ACT_OK", 500), (b"ACT_RANGE", 3), (b"ACT_TIME", 2), (b"ACT_NAN", 0)):
+        model.feed(message(S, AUTOPILOT_COMPID, "named_value_int", 0, name, value), 0.0)
+    model.feed(message(S, COMPANION_COMPID, "named_value_float", 0, b"LNK_RATE", 199.5), 0.0)
+    model.feed(message(S, COMPANION_COMPID, "named_value_float", 0, b"LNK_MISS", 4.0), 0.0)
+    assert model.status.dropped == 5 and model.status.accepted_frames == 500
+    text = "\n".join(format_status(model, 0.0))
+    assert "accepted 500   dropped 5 (range 3, time 2)" in text
+    assert "companion loop 200 Hz" in text and "missed 4" in text
