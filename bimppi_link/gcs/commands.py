@@ -201,14 +201,13 @@ class Verdict:
 
 
 def pick_reason(texts: Iterable[Text], compid: int) -> str | None:
-    """The STATUSTEXT that explains a refusal: the most severe of those from `compid`,
-    latest first among equals. Warnings and worse are preferred over info."""
-    mine = [t for t in texts if t.compid == compid]
-    if not mine:
-        return None
-    serious = [t for t in mine if t.severity <= MAV_SEVERITY_WARNING]
-    pool = serious or mine
-    return max(pool, key=lambda t: (-t.severity, t.t)).text
+    """The STATUSTEXT that explains a refusal: the first WARNING-or-worse text from `compid`
+    (the companion says why it refused at that severity; its INFO texts are progress
+    reports, never reasons). None if there is none yet."""
+    for t in texts:
+        if t.compid == compid and t.severity <= MAV_SEVERITY_WARNING:
+            return t.text
+    return None
 
 
 def interpret_ack(command: Command, result: int | None, reason: str | None) -> Verdict:

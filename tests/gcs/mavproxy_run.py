@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import os
 import queue
+import re
 import subprocess
 import sys
 import threading
@@ -30,7 +31,8 @@ def require_mavproxy() -> None:
 
 def run_mavproxy(master: str, commands: Sequence[str], expect: Sequence[str], cwd: Path,
                  deadline_s: float = 30.0, extra_args: Sequence[str] = ()) -> str:
-    """Start MAVProxy, wait until every `expect` substring was printed, stop it."""
+    """Start MAVProxy, wait until every `expect` regular expression matched what it printed,
+    then stop it."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(
         os.pathsep)
@@ -55,7 +57,7 @@ def run_mavproxy(master: str, commands: Sequence[str], expect: Sequence[str], cw
             with contextlib.suppress(queue.Empty):
                 out.append(lines.get(timeout=0.2))
             text = "".join(out)
-            if all(e in text for e in expect):
+            if all(re.search(e, text) for e in expect):
                 break
     finally:
         proc.terminate()

@@ -136,14 +136,14 @@ def test_words_never_crash(words: list[str]) -> None:
     assert all(math.isfinite(p) for p in cmd.params)
 
 
-def test_reason_prefers_companion_warnings() -> None:
+def test_reason_is_the_companions_warning() -> None:
     texts = [Text(0.0, COMPANION_COMPID, MAV_SEVERITY_INFO, "mode I requested"),
              Text(0.1, COMPANION_COMPID, MAV_SEVERITY_WARNING, "I refused: not on the pipe"),
              Text(0.2, AUTOPILOT_COMPID, MAV_SEVERITY_WARNING, "autopilot noise"),
              Text(0.3, COMPANION_COMPID, MAV_SEVERITY_INFO, "later info")]
     assert pick_reason(texts, COMPANION_COMPID) == "I refused: not on the pipe"
-    assert pick_reason(texts[:1], COMPANION_COMPID) == "mode I requested"
-    assert pick_reason(texts[2:3], COMPANION_COMPID) is None
+    assert pick_reason(texts[:1], COMPANION_COMPID) is None  # info is progress, not a reason
+    assert pick_reason(texts[2:3], COMPANION_COMPID) is None  # the autopilot's texts
 
 
 @pytest.mark.parametrize(("result", "code", "word"), [
@@ -164,3 +164,34 @@ def test_verdicts(result: int | None, code: ExitCode, word: str) -> None:
 
 def test_exit_codes_are_distinct() -> None:
     assert len({int(c) for c in ExitCode}) == len(ExitCode)
+
+
+def test_tracker_waits_for_the_warning_after_the_ack() -> None:
+    from bimppi_link.gcs.tracker import AckTracker
+
+    from .mav import message
+
+    cmd = plan_command(PlanKind.FULL_PERIMETER, 6.0, 1)
+    t = AckTracker(cmd, target_sysid=1, gcs_sysid=255, sent_at=0.0, timeout=3.0, grace=0.5)
+    t.feed(message(1, COMPANION_COMPID, "statustext", MAV_SEVERITY_INFO, b"entering I"), 0.1)
+    t.feed(message(2, COMPANION_COMPID, "command_ack", MAV_CMD_PLAN_START, 0), 0.15)  # other S
+    t.feed(message(1, COMPANION_COMPID, "command_ack", MAV_CMD_DO_SET_MODE, 0), 0.15)  # other
+    t.feed(message(1, COMPANION_COMPID, "command_ack", MAV_CMD_PLAN_START,
+                   MAV_RESULT_TEMPORARILY_REJECTED, 0, 0, 255, 190), 0.2)
+    assert t.poll(0.3) is None  # refusal known, reason not yet
+    t.feed(message(1, COMPANION_COMPID, "statustext", MAV_SEVERITY_WARNING, b"busy: ramp"), 0.4)
+    v = t.poll(0.4)
+    assert v is not None and v.exit_code == ExitCode.BUSY and v.reason == "busy: ramp"
+
+
+def test_tracker_ignores_acks_for_another_gcs_and_times_out() -> None:
+    from bimppi_link.gcs.tracker import AckTracker
+
+    from .mav import message
+
+    t = AckTracker(abort_command(), 1, 255, 0.0, timeout=1.0)
+    t.feed(message(1, COMPANION_COMPID, "command_ack", MAV_CMD_PLAN_ABORT, 0, 0, 0, 200, 190),
+           0.1)
+    assert t.poll(0.9) is None
+    v = t.poll(1.0)
+    assert v is not None and v.exit_code == ExitCode.TIMEOUT

@@ -34,7 +34,7 @@ def test_commands_in_real_mavproxy(tmp_path: Path) -> None:
                                       "bimppi inspect top-bottom --rate 5 --direction -1",
                                       "bimppi inspect full --rate 0", "bimppi abort",
                                       "bimppi status"],
-                           ["bimppi: abort: ACCEPTED"], tmp_path)
+                           [r"bimppi: abort: ACCEPTED"], tmp_path)
         received = list(fake.received)
     assert "bimppi: mode R: ACCEPTED" in out, out
     assert "bimppi: mode I: DENIED: mode I refused: not on the pipe" in out, out
@@ -49,10 +49,10 @@ def test_commands_in_real_mavproxy(tmp_path: Path) -> None:
 def test_signing_in_real_mavproxy(tmp_path: Path) -> None:
     key_file = keygen(tmp_path / "link.key")
     with FakeCompanion(key=load_key(key_file)) as fake:
-        out = run_mavproxy(fake.url, ["bimppi mode R"], ["bimppi: mode R: DENIED"], tmp_path)
+        out = run_mavproxy(fake.url, ["bimppi mode R"], [r"bimppi: mode R: DENIED"], tmp_path)
         assert "mode R: DENIED: unsigned command" in out, out
         out = run_mavproxy(fake.url, [f"bimppi signing {key_file}", "bimppi mode R"],
-                           ["bimppi: mode R: ACCEPTED"], tmp_path)
+                           [r"bimppi: mode R: ACCEPTED"], tmp_path)
         assert "signing on" in out and "bimppi: mode R: ACCEPTED" in out, out
         received = list(fake.received)
     assert [getattr(m, "_signed", False) for m in received] == [False, True]
@@ -64,7 +64,7 @@ def test_no_companion_in_real_mavproxy(tmp_path: Path) -> None:
 
     out = run_mavproxy(f"udpout:127.0.0.1:{free_udp_port()}",
                        ["bimppi set timeout 0.5", "bimppi abort"],
-                       ["no HEARTBEAT from the companion"], tmp_path)
+                       [r"abort: no HEARTBEAT from the companion"], tmp_path)
     assert "bimppi: abort: no HEARTBEAT from the companion" in out, out
 
 
