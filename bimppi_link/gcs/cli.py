@@ -127,7 +127,8 @@ def register(subparsers: Any) -> None:
     r = sub.add_parser("report", help="metrics and Figs. 10/11 from the companion's CSV log")
     r.add_argument("log", metavar="LOG", help="the companion's per-sample CSV log")
     r.add_argument("--tlog", metavar="FILE", default=None,
-                   help="the companion's .tlog (default: LOG with .tlog suffix, if present)")
+                   help="the companion's .tlog (default: the link-*.tlog written with LOG, "
+                        "or LOG.tlog, if present)")
     r.add_argument("--out", metavar="DIR", default=None,
                    help="folder for the figures and metrics.json (default: LOG-report/)")
     r.add_argument("--json", action="store_true", help="print the metrics as JSON")
@@ -260,14 +261,15 @@ def cmd_report(args: argparse.Namespace) -> int:
         read_csv,
         read_tlog,
         render_table,
+        tlog_beside,
         to_json_ready,
     )
 
     log = Path(args.log)
     try:
         samples = read_csv(log)
-        tlog_path = Path(args.tlog) if args.tlog else log.with_suffix(".tlog")
-        tlog = read_tlog(tlog_path) if args.tlog or tlog_path.is_file() else None
+        tlog_path = Path(args.tlog) if args.tlog else tlog_beside(log)
+        tlog = read_tlog(tlog_path) if tlog_path is not None else None
     except LogError as exc:
         _err(str(exc))
         return ExitCode.ERROR

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .report import PWM_COLUMNS, Samples, error_rad, inspect_mask, state_spans
+from .report import PWM_COLUMNS, Samples, error_rad, inspect_mask, is_inspect_state, state_spans
 
 
 class PlotUnavailableError(RuntimeError):
@@ -37,7 +37,7 @@ def _shade_states(ax: Any, samples: Samples) -> list[Any]:
     handles = []
     seen: set[str] = set()
     for t0, t1, state in state_spans(samples):
-        if state.upper() in ("I", "INSPECT", "INSPECTING"):
+        if is_inspect_state(state):
             continue
         colour = _SHADE.get(state.upper(), "#eeeeee")
         label = None if state in seen else f"state {state}"

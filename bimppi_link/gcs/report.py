@@ -27,6 +27,21 @@ PWM_COLUMNS = ("pwm1", "pwm2", "pwm3", "pwm4")
 FORCE_COLUMNS = ("f1_n", "f2_n", "f3_n", "f4_n")
 INSPECT_STATES = ("I", "INSPECT", "INSPECTING", "HOLD")  # states in which error is meaningful
 
+
+def is_inspect_state(state: str) -> bool:
+    """I itself or one of the companion's I sub-states (I-RAMP, I-PLAN, ...)."""
+    s = state.strip().upper()
+    return s in INSPECT_STATES or s.startswith("I-")
+
+
+def tlog_beside(log: Path) -> Path | None:
+    """The companion's .tlog written with this CSV: samples-X.csv -> link-X.tlog (or LOG.tlog)."""
+    candidates = [log.with_suffix(".tlog")]
+    if log.name.startswith("samples-"):
+        candidates.insert(0, log.with_name("link-" + log.name[len("samples-"):]).with_suffix(
+            ".tlog"))
+    return next((c for c in candidates if c.is_file()), None)
+
 _TRUE = {"1", "true", "yes", "y", "t"}
 _FALSE = {"0", "false", "no", "n", "f", ""}
 _NO_FAULT = {"", "0", "none", "ok", "-", "false"}
@@ -154,7 +169,8 @@ class TlogSummary:
     stream_lost_events: int = 0
     resumed_events: int = 0
     rejected_texts: int = 0  # autopilot STATUSTEXTs about dropped frames
-    dropped_frames: float | None = None  # largest dropped-frame counter it reported
+    dropped_frames: float | None = None  # the autopilot's dropped-frame counters (ACT_*), or
+    # the largest dropped-frame NAMED_VALUE_FLOAT the companion reported
     acks: list[str] = field(default_factory=list)
     texts: list[str] = field(default_factory=list)
 
@@ -199,7 +215,7 @@ def _pct(values: np.ndarray, q: float) -> float | None:
 
 
 def inspect_mask(samples: Samples) -> np.ndarray:
-    return np.array([s.upper() in INSPECT_STATES for s in samples.state], dtype=bool)
+    return np.array([is_inspect_state(s) for s in samples.state], dtype=bool)
 
 
 def error_rad(samples: Samples) -> np.ndarray:
@@ -213,7 +229,8 @@ def compute_metrics(samples: Samples, tlog: TlogSummary | None = None) -> Metric
     n = len(samples)
     t = samples["t_s"]
     mask = inspect_mask(samples)
-    over = "inspection samples (state I)" if mask.any() else "all samples (no I state logged)"
+    over = "inspection samples (state I, I-*)" if mask.any() else \
+        "all samples (no I state logged)"
     sel = mask if mask.any() else np.ones(n, dtype=bool)
     err = np.degrees(error_rad(samples)[sel])
     torque = samples["torque_nm"][sel]
@@ -275,10 +292,11 @@ DROPPED_NAMES = ("dropped", "drops", "drop", "rejected", "frames_drp", "drop_frm
 
 def summarize_messages(messages: Iterable[Any]) -> TlogSummary:
     """Pure: a stream of pymavlink messages (from a .tlog) -> what the report needs."""
-    from ..protocol import TEXT_STREAM_LOST, TEXT_STREAM_RESUMED
+    from ..protocol import AUTOPILOT_COMPID, TEXT_STREAM_LOST, TEXT_STREAM_RESUMED
     from .commands import RESULT_NAMES
 
     out = TlogSummary()
+    rejected: dict[str, int] = {}  # the autopilot's ACT_<reason> frame counters
     for msg in messages:
         kind = msg.get_type()
         if kind == "BAD_DATA":
@@ -298,6 +316,11 @@ def summarize_messages(messages: Iterable[Any]) -> TlogSummary:
             name = str(msg.name).split("\x00", 1)[0].strip().lower()
             if name in DROPPED_NAMES and math.isfinite(msg.value):
                 out.dropped_frames = max(out.dropped_frames or 0.0, float(msg.value))
+        elif kind == "NAMED_VALUE_INT" and msg.get_srcComponent() == AUTOPILOT_COMPID:
+            name = str(msg.name).split("\x00", 1)[0].strip()
+            if name.startswith("ACT_") and name != "ACT_OK":
+                rejected[name] = int(msg.value)
+                out.dropped_frames = float(sum(rejected.values()))
         elif kind == "COMMAND_ACK":
             out.acks.append(f"{msg.command}: {RESULT_NAMES.get(msg.result, msg.result)}")
     return out
