@@ -186,6 +186,7 @@ class ModeManager:
         self._last_frame_t: float | None = None
         self._adopt: Plan | bool | None = False  # False: nothing pending
         self._settle_t: float | None = None
+        self._autopilot_holding = False
 
     # --- what the loop reads every sample ---------------------------------------------------
     @property
@@ -460,6 +461,21 @@ class ModeManager:
         self._static_since = None
         self._frames.clear()
 
+    def autopilot_hold(self, holding: bool, tel: Telemetry) -> None:
+        """The autopilot reported HOLD (STATUSTEXT or echo) or its end. Our frames were not
+        applied meanwhile, so when it resumes, re-synchronise bumplessly: the controller
+        continues from the torque HOLD applied (zero differential), the reference from where
+        the vehicle is, and the push ramps from the HOLD collective back to the contact push.
+        """
+        if holding:
+            self._autopilot_holding = self.state in (State.RAMP_IN, State.I, State.PLAN,
+                                                     State.RAMP_OUT)
+            return
+        if self._autopilot_holding and self.streaming and math.isfinite(tel.phi):
+            self._autopilot_holding = False
+            self._resume_after_hold(tel)
+        self._autopilot_holding = False
+
     def link_lost(self, tel: Telemetry) -> None:
         """No autopilot HEARTBEAT for the link timeout: stop, forget the timing."""
         if self.streaming:
@@ -486,6 +502,7 @@ class ModeManager:
         # A gap in our own stream longer than the autopilot's timeout: it has been in HOLD,
         # applying the RC collective with no differential. Resume from there, bumplessly.
         if gap_frame is not None and gap_frame >= self.p.hold_gap_s and state is not State.ENTER:
+            self._autopilot_holding = False
             self._resume_after_hold(tel)
             state = self.state
         if state is State.ENTER:

@@ -1,7 +1,7 @@
 # Shipped defaults of the companion daemon (`bimppi link`). A --config file names only what
 # it changes; CLI options override both. docs/companion.md explains each key.
 link:
-  autopilot_url: udpin:127.0.0.1:14551   # the autopilot (or mavlink-router) sends here
+  autopilot_url: udpout:127.0.0.1:14551  # the autopilot / mavlink-router listens here
   gcs_url: null                # null: GCS commands arrive on the autopilot link (router)
   baud: 921600                 # serial links without a baud in the URL
   sysid: null                  # null: learn S from the autopilot's HEARTBEAT

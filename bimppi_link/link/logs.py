@@ -11,8 +11,10 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import queue
 import shutil
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import IO, Any, ClassVar
@@ -29,6 +31,30 @@ STATS_HEADER = ("wall_s,t_s,state,samples,rate_hz,missed,frames_sent,age_mean_ms
                 "compute_mean_us,compute_max_us,bad_samples,garbage")
 
 log = logging.getLogger("bimppi.link")
+
+_fsync_queue: queue.SimpleQueue[int] = queue.SimpleQueue()
+_fsync_thread: threading.Thread | None = None
+
+
+def _fsync_worker() -> None:
+    while True:
+        fd = _fsync_queue.get()
+        with contextlib.suppress(OSError):
+            os.fsync(fd)
+        with contextlib.suppress(OSError):
+            os.close(fd)
+
+
+def _fsync_later(fh: IO[Any]) -> None:
+    """fsync off the loop thread: it can block for tens of ms on a busy disk, longer than
+    the autopilot's stream timeout. (flush() already handed the data to the OS, so a crash of
+    this process loses nothing that was flushed; fsync guards against power loss.)"""
+    global _fsync_thread
+    if _fsync_thread is None:
+        _fsync_thread = threading.Thread(target=_fsync_worker, daemon=True, name="fsync")
+        _fsync_thread.start()
+    with contextlib.suppress(OSError, ValueError):
+        _fsync_queue.put(os.dup(fh.fileno()))
 
 
 def under_systemd() -> bool:
@@ -129,8 +155,7 @@ class RotatingFile:
                 self.open_new()
             return
         self.file.flush()
-        with contextlib.suppress(OSError):
-            os.fsync(self.file.fileno())
+        _fsync_later(self.file)
         if self.file.tell() >= self.max_bytes or not self._ensure_space():
             self.open_new()
 

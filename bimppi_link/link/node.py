@@ -52,7 +52,10 @@ from ..protocol import (
     MSG_ATTITUDE,
     MSG_RC_CHANNELS,
     MSG_SERVO_OUTPUT_RAW,
+    TEXT_STREAM_LOST,
+    TEXT_STREAM_RESUMED,
     CopterMode,
+    EchoState,
     PlanKind,
 )
 from . import mav
@@ -79,7 +82,7 @@ class LoopStats:
 
     __slots__ = ("age_max", "age_sum", "bad", "compute_max", "compute_sum", "computed",
                  "frames", "frames_total", "garbage", "missed", "missed_total", "samples",
-                 "samples_total")
+                 "samples_total", "skipped")
 
     def __init__(self) -> None:
         self.frames_total = 0
@@ -87,6 +90,7 @@ class LoopStats:
         self.samples_total = 0
         self.garbage = 0
         self.bad = 0
+        self.skipped = 0  # samples not answered because a newer one was queued (total)
         self.reset_period()
 
     def reset_period(self) -> None:
@@ -225,22 +229,38 @@ class Node:
                 self._garbage(f"error handling {msg.get_type()}: {exc!r}")
 
     def _drain_udp(self, conn: Any) -> None:
+        """Everything queued on a UDP link, in order; of several queued ATTITUDE samples
+        only the newest is answered (the node fell behind: an old sample's frame would only
+        add latency), the others are counted as missed."""
         tlog = self._tlog if conn is self.ap else None
+        batch: list[Any] = []
         for _ in range(2000):
             try:
                 msgs = mav.recv_datagram(conn)
             except Exception as exc:
                 self._garbage(f"receive error: {exc!r}")
-                return
+                break
             if msgs is None:
-                return
-            for msg in msgs:
-                try:
-                    if tlog is not None and msg.get_type() != "BAD_DATA":
-                        tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
-                    self._handle(msg, conn)
-                except Exception as exc:
-                    self._garbage(f"error handling {msg.get_type()}: {exc!r}")
+                break
+            batch.extend(msgs)
+        newest = -1
+        if conn is self.ap:
+            for i in range(len(batch) - 1, -1, -1):
+                if batch[i].get_type() == "ATTITUDE":
+                    newest = i
+                    break
+        stamp = struct.pack(">Q", int(time.time() * 1e6)) if tlog is not None else b""
+        for i, msg in enumerate(batch):
+            try:
+                mtype = msg.get_type()
+                if tlog is not None and mtype != "BAD_DATA":
+                    tlog.write(stamp + msg.get_msgbuf())
+                if mtype == "ATTITUDE" and i != newest and conn is self.ap:
+                    self.stats.skipped += 1
+                    continue
+                self._handle(msg, conn)
+            except Exception as exc:
+                self._garbage(f"error handling {msg.get_type()}: {exc!r}")
 
     def _garbage(self, why: str) -> None:
         self.stats.garbage += 1
@@ -274,13 +294,20 @@ class Node:
             self._stream_seen[MSG_SERVO_OUTPUT_RAW] = time.monotonic()
         elif mtype == "ACTUATOR_CONTROL_TARGET":
             self._stream_seen[MSG_ACTUATOR_CONTROL_TARGET] = time.monotonic()
-            self.tel.echo_state = int(msg.group_mlx)
+            state = int(msg.group_mlx)
+            before, self.tel.echo_state = self.tel.echo_state, state
+            if state != before and EchoState.HOLD in (state, before):
+                self.machine.autopilot_hold(state == EchoState.HOLD, self.tel)
+                self._drain_events()
         elif mtype == "COMMAND_ACK":
             self._on_ack(msg)
         elif mtype == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else str(msg.text)
             self._last_ap_text = text
             log.info("autopilot: %s", text)
+            if text.startswith(TEXT_STREAM_LOST) or text.startswith(TEXT_STREAM_RESUMED):
+                self.machine.autopilot_hold(text.startswith(TEXT_STREAM_LOST), self.tel)
+                self._drain_events()
 
     # --- autopilot --------------------------------------------------------------------------
     def _on_heartbeat(self, msg: Any, src: int) -> None:
@@ -526,6 +553,8 @@ class Node:
             return
         self._text_id = self._text_id % 65535 + 1
         chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+        if len(chunks[-1]) == STATUSTEXT_LEN:
+            chunks.append(b"")  # a full last chunk needs an empty one to end the text
         for seq, chunk in enumerate(chunks[:255]):
             for c in targets:
                 c.mav.statustext_send(severity, chunk, self._text_id, seq)
@@ -601,7 +630,8 @@ class Node:
         boot = int((now - self._start_wall) * 1000) & 0xFFFFFFFF
         values = (("LNK_RATE", rate), ("LNK_AGE", age_mean), ("LNK_AGEX", s.age_max),
                   ("LNK_CMP", cmp_mean), ("LNK_CMPX", s.compute_max),
-                  ("LNK_MISS", float(s.missed_total)), ("LNK_FRMS", float(s.frames_total)))
+                  ("LNK_MISS", float(s.missed_total)), ("LNK_SKIP", float(s.skipped)),
+                  ("LNK_FRMS", float(s.frames_total)))
         if self.sysid is not None:
             for c in self.links:
                 for name, value in values:
