@@ -69,6 +69,8 @@ def child_env() -> dict[str, str]:
 # station) arms and commands the companion. The stick in I is the RC collective that HOLD
 # pushes with: hold_pwm(1650) = 1175 us on every motor, about 1.9 m g.
 def scenario_yaml(plan: str) -> str:
+    # bottom-top: the push is raised just before the touch (at 3.2 s), not on seeing contact:
+    # a touch at a push below m g bounces, and the pilot may not see a one-tick contact.
     if plan == "bottom-top":
         return """\
 name: demo-bottom-top
@@ -79,7 +81,7 @@ steps:
   - {at: 1.0, arm: true, note: arm in REVERSE}
   - {after: 0.5, rc: {throttle: 1540}, note: climb inverted}
   - {after: 0.8, rc: {throttle: 1490}, note: coast up}
-  - {when_contact: pipe, rc: {throttle: 1620}, note: "on the underside: push > m g"}
+  - {at: 3.1, rc: {throttle: 1620}, ramp_s: 0.1, note: "nearly there: push > m g"}
   - {when_mode: STABILIZE, rc: {throttle: 1000}, note: "back in N on top: throttle down"}
 """
     tail = ("  - {when_mode: STABILIZE, rc: {throttle: 1000}, note: \"back in N: throttle "
