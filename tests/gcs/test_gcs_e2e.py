@@ -133,7 +133,8 @@ def gcs_when_ready(*argv: str, tries: int = 20) -> int:
 def test_flight_commands_status_and_report(tmp_path: Path,
                                            capsys: pytest.CaptureFixture[str]) -> None:
     with stack(tmp_path) as s:
-        assert gcs("status", "--once", "--duration", "1", *s.args()) == 0
+        # 2.5 s: the companion's loop statistics come once a second
+        assert gcs("status", "--once", "--duration", "2.5", *s.args()) == 0
         out = capsys.readouterr().out
         assert "autopilot  STABILIZE (N)  ARMED" in out and "companion  N" in out, out
         assert "AP:ATTITUDE" in out and "companion loop" in out, out
@@ -143,14 +144,14 @@ def test_flight_commands_status_and_report(tmp_path: Path,
         err = capsys.readouterr().err
         assert "DENIED: PLAN_START refused: state:" in err, err
 
-        assert gcs("mode", "I", *s.args()) == ExitCode.ACCEPTED
+        assert gcs_when_ready("mode", "I", *s.args()) == ExitCode.ACCEPTED
         assert "mode I: ACCEPTED" in capsys.readouterr().out
 
         # above the companion's configured maximum (20 deg/s by default)
         assert gcs_when_ready("inspect", "full", "--rate", "100", *s.args()) == ExitCode.DENIED
         err = capsys.readouterr().err
         assert "rate" in err and "above" in err, err
-        assert gcs("inspect", "full", "--rate", "10", *s.args()) == ExitCode.ACCEPTED
+        assert gcs_when_ready("inspect", "full", "--rate", "10", *s.args()) == ExitCode.ACCEPTED
         assert gcs("inspect", "full", "--rate", "10", *s.args()) == ExitCode.BUSY
         assert "TEMPORARILY_REJECTED" in capsys.readouterr().err
 
