@@ -1,0 +1,143 @@
+"""The ground station's one MAVLink connection (the shell around the pure cores).
+
+Identity: sysid configurable (default 255), compid 190; MAVLink 2; optional signing of
+everything sent. A HEARTBEAT (MAV_TYPE_GCS) goes out at once and every second, so that a
+companion listening with `udpin` learns where to answer.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its dialect: MAVLink 2 only
+
+from pymavlink import mavutil
+
+from ..protocol import (
+    COMPANION_COMPID,
+    DEFAULT_GCS_SYSID,
+    GCS_COMPID,
+    MAV_AUTOPILOT_INVALID,
+    MAV_TYPE_GCS,
+)
+from .commands import Command, Verdict
+from .tracker import AckTracker
+
+DEFAULT_URL = "udpout:127.0.0.1:14550"
+HEARTBEAT_PERIOD_S = 1.0
+
+
+class GcsConnection:
+    def __init__(self, url: str = DEFAULT_URL, sysid: int = DEFAULT_GCS_SYSID,
+                 signing_key: bytes | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 telemetry_urls: Sequence[str] = ()) -> None:
+        if not 1 <= sysid <= 255:
+            raise ValueError(f"--sysid: must be 1..255, got {sysid}")
+        self.url = url
+        self.sysid = sysid
+        self.clock = clock
+        self.conn: Any = mavutil.mavlink_connection(
+            url, source_system=sysid, source_component=GCS_COMPID, dialect="ardupilotmega",
+            autoreconnect=True)
+        self.conn.mav.robust_parsing = True
+        # Read-only extra links (the autopilot's telemetry port, a router or MAVProxy --out):
+        # merged into what recv() returns; commands always go on `url`.
+        self.extra: list[Any] = [
+            mavutil.mavlink_connection(u, source_system=sysid, source_component=GCS_COMPID,
+                                       dialect="ardupilotmega", autoreconnect=True)
+            for u in telemetry_urls]
+        for c in self.extra:
+            c.mav.robust_parsing = True
+        if signing_key is not None:
+            # Sign everything we send. Telemetry from the vehicle may come unsigned (the
+            # autopilot link often is): accept it; the companion is the one that checks.
+            self.conn.setup_signing(signing_key, sign_outgoing=True,
+                                    allow_unsigned_callback=lambda _mav, _msgid: True)
+        self._last_hb = -1e9
+        self.target_sysid: int | None = None
+
+    @property
+    def links(self) -> list[Any]:
+        return [self.conn, *self.extra]
+
+    def close(self) -> None:
+        for c in self.links:
+            c.close()
+
+    def __enter__(self) -> GcsConnection:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    # -- sending ---------------------------------------------------------------------------
+    def heartbeat_if_due(self) -> None:
+        now = self.clock()
+        if now - self._last_hb >= HEARTBEAT_PERIOD_S:
+            self._last_hb = now
+            for c in self.links:
+                c.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def send_command(self, command: Command, target_sysid: int, confirmation: int = 0) -> None:
+        self.conn.mav.command_long_send(target_sysid, COMPANION_COMPID, command.command,
+                                        confirmation, *command.params)
+
+    # -- receiving -------------------------------------------------------------------------
+    def recv(self, timeout: float) -> Any | None:
+        """One message (or None after `timeout` s), keeping our HEARTBEAT going."""
+        self.heartbeat_if_due()
+        timeout = max(0.0, min(timeout, HEARTBEAT_PERIOD_S))
+        if not self.extra:
+            return self.conn.recv_match(blocking=True, timeout=timeout)
+        for _ in range(2):
+            for c in self.links:
+                msg = c.recv_match(blocking=False)
+                if msg is not None:
+                    return msg
+            fds = [c.fd for c in self.links if getattr(c, "fd", None) is not None]
+            if not fds:
+                time.sleep(timeout)
+            else:
+                select.select(fds, [], [], timeout)
+            timeout = 0.0
+        return None
+
+    def wait_companion(self, timeout: float, sink: Callable[[Any, float], None] | None = None
+                       ) -> int | None:
+        """Wait for the companion's HEARTBEAT; return its sysid (the vehicle's S)."""
+        deadline = self.clock() + timeout
+        while (left := deadline - self.clock()) > 0:
+            msg = self.recv(left)
+            if msg is None:
+                continue
+            if sink is not None:
+                sink(msg, self.clock())
+            if (msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == COMPANION_COMPID
+                    and self.target_sysid in (None, msg.get_srcSystem())):
+                self.target_sysid = msg.get_srcSystem()
+                return self.target_sysid
+        return None
+
+    def run_command(self, command: Command, timeout: float = 3.0,
+                    sink: Callable[[Any, float], None] | None = None) -> Verdict:
+        """Send `command` to the companion and wait for its COMMAND_ACK (and, on refusal,
+        for the STATUSTEXT that gives the reason)."""
+        if self.target_sysid is None:
+            raise RuntimeError("no companion yet: call wait_companion first")
+        self.send_command(command, self.target_sysid)
+        tracker = AckTracker(command, self.target_sysid, self.sysid, self.clock(), timeout)
+        while (verdict := tracker.poll(self.clock())) is None:
+            until = (tracker.deadline if tracker.result_at is None
+                     else tracker.result_at + tracker.grace)
+            left = until - self.clock()
+            msg = self.recv(max(left, 0.0))
+            if msg is not None:
+                if sink is not None:
+                    sink(msg, self.clock())
+                tracker.feed(msg, self.clock())
+        return verdict
