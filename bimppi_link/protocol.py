@@ -194,9 +194,10 @@ PLAN_NAMES = {
 
 # --- RC collective in INSPECT -----------------------------------------------------------------
 # The contract says HOLD applies "the RC collective thrust, pushing toward the pipe" but not
-# how the stick maps to it. Our choice, shared by firmware, SITL and companion: the throttle
-# stick fraction t = (RC3 - 1000) / 1000, clamped to [0, 1], gives the same PWM on every
-# motor, 1500 - 500 t (reverse side = toward the pipe when the landing gear is on it).
+# how the stick maps to it. Our choice, shared by firmware, SITL and companion: the raw
+# throttle PWM (RC3 as RC_CHANNELS reports it, no calibration, no deadzone) gives the stick
+# fraction t = (RC3 - 1000) / 1000 clamped to [0, 1], and every motor gets the control value
+# -t, i.e. round(1500 - 500 t) (reverse side = toward the pipe with the gear on it).
 RC_PWM_MIN = 1000
 RC_PWM_MAX = 2000
 
@@ -209,6 +210,12 @@ def throttle_fraction(rc_throttle_pwm: float) -> float:
     return min(max(t, 0.0), 1.0)
 
 
+def hold_control(rc_throttle_pwm: float) -> float:
+    """The control value every motor gets in HOLD: -t (reverse side, toward the pipe)."""
+    return -throttle_fraction(rc_throttle_pwm)
+
+
 def hold_pwm(rc_throttle_pwm: float) -> int:
-    """The PWM every motor gets in HOLD for this RC throttle."""
-    return PWM_NEUTRAL - math.floor(PWM_HALF_RANGE * throttle_fraction(rc_throttle_pwm) + 0.5)
+    """The PWM every motor gets in HOLD for this raw RC throttle PWM: round(1500 - 500 t),
+    the same rounding as a streamed frame."""
+    return pwm_from_control(hold_control(rc_throttle_pwm))
