@@ -160,8 +160,19 @@ ENTRY_WINDOW_MS = 100  # ... within this window before INSPECT is accepted
 RESUME_FRAMES = 5  # consecutive fresh frames that end HOLD
 REJECTION_TEXT_PERIOD_S = 1.0  # at most one STATUSTEXT a second about dropped frames
 
+# After this long with no valid frame, in any mode, the autopilot forgets the last time_usec,
+# so that a restarted companion whose clock starts lower can stream again.
+STREAM_CLOCK_RESET_S = 2.0
+
+# Echo (ACTUATOR_CONTROL_TARGET) slots after the four applied values.
+ECHO_SLOT_AGE_MS = 4  # age of the last valid frame, ms (-1: none yet)
+ECHO_SLOT_DROPS = 5  # frames dropped since boot
+ECHO_SLOT_LAST_REJECTION = 6  # FrameRejection of the last drop (-1: none yet)
+
 TEXT_STREAM_LOST = "INSP: stream lost, HOLD"
 TEXT_STREAM_RESUMED = "INSP: resumed"
+# Drop report (at most once a second), cumulative counts since boot, in FrameRejection order.
+TEXT_DROPPED_FORMAT = "INSP: dropped tgt={} grp={} nan={} rng={} time={}"
 
 # --- telemetry ------------------------------------------------------------------------------
 ATTITUDE_RATE_HZ_DEFAULT = 200.0

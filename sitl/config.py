@@ -21,7 +21,7 @@ from typing import Any
 
 from bimppi_link import config as core_config
 from bimppi_link import schema
-from bimppi_link.protocol import INSP_TMO_MS_DEFAULT
+from bimppi_link.protocol import INSP_TMO_MS_DEFAULT, STREAM_CLOCK_RESET_S
 from bimppi_link.schema import ConfigError, field, in_range, non_negative, positive
 
 
@@ -148,10 +148,10 @@ class AutopilotConfig:
                                 doc="Hz, the autopilot's main loop (a divisor of the physics)")
     insp_tmo_ms: int = field(INSP_TMO_MS_DEFAULT, check=in_range(10, 10_000),
                              doc="ms, INSP_TMO_MS: no valid frame this long -> HOLD")
-    stream_reset_s: float = field(1.0, check=positive,
-                                  doc="s: outside INSPECT, after this long without a valid "
-                                      "frame the time_usec reference is forgotten (a "
-                                      "restarted companion may start lower)")
+    stream_reset_s: float = field(STREAM_CLOCK_RESET_S, check=positive,
+                                  doc="s: after this long without a valid frame (any mode) "
+                                      "the time_usec reference is forgotten, as in the "
+                                      "firmware (a restarted companion may start lower)")
     angle_max_deg: float = field(30.0, check=in_range(5.0, 80.0), doc="deg, ANGLE_MAX")
     pilot_yaw_rate_deg_s: float = field(90.0, check=positive, doc="deg/s at full yaw stick")
     pilot_climb_m_s: float = field(1.5, check=positive, doc="m/s at full throttle, ALT_HOLD")

@@ -366,7 +366,8 @@ class Server:
             applied = list(s.controls)
         else:
             applied = [control_from_pwm(p) for p in ap.outputs]
-        controls = [*applied, s.age_ms(self.v.t_us), 0.0, 0.0, 0.0]
+        last = -1.0 if s.last_rejection is None else float(s.last_rejection)
+        controls = [*applied, s.age_ms(self.v.t_us), float(s.counters.rejected_total), last, 0.0]
         link.mav.actuator_control_target_send(s.last_time_usec or 0, int(state), controls)
 
     def _counters(self, link: UdpLink) -> None:

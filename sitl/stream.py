@@ -21,6 +21,8 @@ from bimppi_link.protocol import (
     MOTOR_COUNT,
     REJECTION_TEXT_PERIOD_S,
     RESUME_FRAMES,
+    STREAM_CLOCK_RESET_S,
+    TEXT_DROPPED_FORMAT,
     TEXT_STREAM_LOST,
     TEXT_STREAM_RESUMED,
     EchoState,
@@ -82,7 +84,8 @@ class StreamCounters:
 class ActuatorStream:
     """Validation, entry rule, HOLD and resume, on simulated time."""
 
-    def __init__(self, sysid: int, timeout_ms: int, reset_s: float = 1.0) -> None:
+    def __init__(self, sysid: int, timeout_ms: int,
+                 reset_s: float = STREAM_CLOCK_RESET_S) -> None:
         self.sysid = sysid
         self.timeout_us = timeout_ms * 1000
         self.reset_us = round(reset_s * 1e6)
@@ -96,19 +99,20 @@ class ActuatorStream:
         self._recent: deque[int] = deque(maxlen=64)  # arrival times of valid frames
         self._fresh = 0  # consecutive fresh frames while in HOLD
         self._reported_rejections = 0
+        self.last_rejection: FrameRejection | None = None
         self._last_report_us: int | None = None
 
     # --- frames -------------------------------------------------------------------------
     def offer(self, t_us: int, target_system: int, target_component: int, group_mlx: int,
               time_usec: float, controls: Sequence[float]) -> FrameRejection | None:
         """A received frame; returns the rejection reason or None (accepted)."""
-        if self.state == EchoState.NOT_INSPECTING and self.last_valid_us is not None \
-                and t_us - self.last_valid_us > self.reset_us:
-            self.last_time_usec = None  # a silent link outside INSPECT: forget its clock
+        if self.last_valid_us is not None and t_us - self.last_valid_us > self.reset_us:
+            self.last_time_usec = None  # a long-silent link: forget its clock (as the firmware)
         reason = validate_frame(self.sysid, target_system, target_component, group_mlx,
                                 time_usec, controls, self.last_time_usec)
         if reason is not None:
             self.counters.rejected[reason] += 1
+            self.last_rejection = reason
             self._fresh = 0
             return reason
         self.counters.accepted += 1
@@ -163,11 +167,9 @@ class ActuatorStream:
         period = round(REJECTION_TEXT_PERIOD_S * 1e6)
         if self._last_report_us is not None and t_us - self._last_report_us < period:
             return None
-        new = total - self._reported_rejections
         self._reported_rejections = total
         self._last_report_us = t_us
-        parts = " ".join(f"{REJECTION_NAMES[r]}={n}" for r, n in self.counters.rejected.items())
-        return f"INSP: dropped {new} frames ({parts})"
+        return TEXT_DROPPED_FORMAT.format(*(self.counters.rejected[r] for r in FrameRejection))
 
     def age_ms(self, t_us: int) -> float:
         """ms since the last valid frame (-1 if none yet): the echo's controls[4]."""

@@ -16,6 +16,8 @@ from contract_client import Autopilot, armed
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
     AUTOPILOT_COMPID,
+    ECHO_SLOT_DROPS,
+    ECHO_SLOT_LAST_REJECTION,
     ENTRY_FRAMES,
     INSP_TMO_MS_DEFAULT,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -31,6 +33,7 @@ from bimppi_link.protocol import (
     TEXT_STREAM_RESUMED,
     CopterMode,
     EchoState,
+    FrameRejection,
     hold_pwm,
     pwm_from_control,
 )
@@ -129,13 +132,14 @@ def test_pilot_or_companion_can_leave_inspect(ap: Autopilot) -> None:
 
 # --- stream validation --------------------------------------------------------------------
 BAD_FRAMES = {
-    "target_system": dict(target=("S+1", AUTOPILOT_COMPID)),
-    "target_component": dict(target=("S", 2)),
-    "group": dict(group=ACTUATOR_GROUP + 1),
-    "not_finite": dict(controls=[-0.2, math.nan, -0.2, -0.2]),
-    "not_finite_logged_slot": dict(controls=[-0.2, -0.2, -0.2, -0.2, math.inf]),
-    "out_of_range": dict(controls=[-0.2, -0.2, 1.5, -0.2]),
-    "time_not_increasing": dict(time="same"),
+    "target_system": dict(target=("S+1", AUTOPILOT_COMPID), why=FrameRejection.TARGET),
+    "target_component": dict(target=("S", 2), why=FrameRejection.TARGET),
+    "group": dict(group=ACTUATOR_GROUP + 1, why=FrameRejection.GROUP),
+    "not_finite": dict(controls=[-0.2, math.nan, -0.2, -0.2], why=FrameRejection.NOT_FINITE),
+    "not_finite_logged_slot": dict(controls=[-0.2, -0.2, -0.2, -0.2, math.inf],
+                                   why=FrameRejection.NOT_FINITE),
+    "out_of_range": dict(controls=[-0.2, -0.2, 1.5, -0.2], why=FrameRejection.OUT_OF_RANGE),
+    "time_not_increasing": dict(time="same", why=FrameRejection.TIME_NOT_INCREASING),
 }
 
 
@@ -179,11 +183,18 @@ def test_invalid_frames_are_dropped_in_inspect_and_reported(ap: Autopilot, kind:
     seen = ap.pump(sim_s=0.3, stream=PUSH)
     seen_all.extend(seen.messages)
     pushed = tuple(pwm_from_control(c) for c in PUSH)
+    echoes = []
     for _, m in seen_all:
         if m.get_type() == "SERVO_OUTPUT_RAW":
             assert servos(m) in (pushed, (hold_pwm(1000),) * 4), servos(m)
-        if m.get_type() == "ACTUATOR_CONTROL_TARGET" and kind != "time_not_increasing":
-            assert m.time_usec not in bad_times
+        if m.get_type() == "ACTUATOR_CONTROL_TARGET":
+            echoes.append(m)
+            if kind != "time_not_increasing":
+                assert m.time_usec not in bad_times
+    # The echo counts the drops since boot and names the reason of the last one.
+    last = echoes[-1]
+    assert last.controls[ECHO_SLOT_DROPS] >= len(bad_times)
+    assert last.controls[ECHO_SLOT_LAST_REJECTION] == BAD_FRAMES[kind]["why"]
 
 
 def test_drop_reports_are_at_most_once_a_second(ap: Autopilot) -> None:

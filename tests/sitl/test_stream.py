@@ -123,20 +123,31 @@ def test_rejection_text_at_most_once_a_second() -> None:
     s.offer(1000, 9, 1, ACTUATOR_GROUP, 2, OK)
     assert s.rejection_report(500_000) is None
     text = s.rejection_report(1_000_000)
-    assert text is not None and "target=2" in text
+    # The firmware's format: cumulative counts per reason since boot.
+    assert text == "INSP: dropped tgt=2 grp=0 nan=0 rng=0 time=0"
     assert s.rejection_report(3_000_000) is None  # nothing new
 
 
-def test_time_reference_is_forgotten_only_outside_inspect() -> None:
+def test_time_reference_is_forgotten_after_a_long_silence_in_any_mode() -> None:
+    # As the firmware: after STREAM_CLOCK_RESET_S without a valid frame, a restarted
+    # companion whose clock starts lower may stream again; before that it may not.
     s = ActuatorStream(1, 100, reset_s=1.0)
     offer(s, 0, 1_000_000)
     assert offer(s, 500, 10) == FrameRejection.TIME_NOT_INCREASING
-    assert offer(s, 1100, 10) is None  # silent > 1 s, not inspecting: a restarted companion
+    assert offer(s, 1100, 10) is None  # silent > 1 s, not inspecting
     for k in range(5):
         offer(s, 1110 + k, 20 + k)
     s.enter()
-    update(s, 5000)  # HOLD
-    assert offer(s, 7000, 5) == FrameRejection.TIME_NOT_INCREASING  # never in INSPECT
+    update(s, 1300)  # HOLD
+    assert offer(s, 1900, 5) == FrameRejection.TIME_NOT_INCREASING  # silent 0.79 s only
+    assert s.last_rejection == FrameRejection.TIME_NOT_INCREASING
+    assert offer(s, 2200, 5) is None  # silent > 1 s, in INSPECT too
+
+
+def test_default_reset_is_the_contracts() -> None:
+    from bimppi_link.protocol import STREAM_CLOCK_RESET_S
+
+    assert ActuatorStream(1, 100).reset_us == round(STREAM_CLOCK_RESET_S * 1e6)
 
 
 def test_age_and_applied_pwm() -> None:
