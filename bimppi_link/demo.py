@@ -39,6 +39,7 @@ from .protocol import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     PLAN_NAMES,
+    TEXT_STREAM_LOST,
     CopterMode,
     PlanKind,
     Regime,
@@ -495,8 +496,8 @@ class Session:
         self.truth = out / "truth.csv"
         self.log_dir = out / "companion"
         self.seed = seed
-        self.scenario = scenario
-        self.sitl_config = sitl_config
+        self.scenario = _absolute(scenario)
+        self.sitl_config = _absolute(sitl_config)
         self.sitl: Proc | None = None
         self.external = autopilot_url is not None
         if start_sitl_process and not self.external:
@@ -504,8 +505,8 @@ class Session:
         else:
             self.ap_gcs_port = None
         self.autopilot_url = autopilot_url or f"udpout:127.0.0.1:{self.ap_port}"
-        self.node_args = {"vehicle_config": vehicle_config, "controller": controller,
-                          "companion_config": companion_config, "extra": node_extra}
+        self.node_args = {"vehicle_config": _absolute(vehicle_config), "controller": controller,
+                          "companion_config": _absolute(companion_config), "extra": node_extra}
         self.node = self.start_node()
         self.gcs = GroundStation(self.node_gcs_port, self.ap_gcs_port)
 
@@ -531,7 +532,8 @@ class Session:
             self.sitl.stop()
 
     def wait_node_up(self, timeout: float = 20.0) -> bool:
-        return self.gcs.wait(lambda s: s.node_regime is not None, timeout)
+        return self.gcs.wait(lambda s: s.node_regime is not None or not self.node.alive(),
+                             timeout) and self.node.alive()
 
     def arm(self, timeout: float = 20.0) -> tuple[bool, str]:
         if self.gcs.ap is None:
@@ -549,6 +551,15 @@ class Session:
 
     def wait_regime(self, regime: Regime, timeout: float) -> bool:
         return self.gcs.wait(lambda s: s.node_regime == int(regime), timeout)
+
+
+def _absolute(path: Any) -> Any:
+    """Children run in the output folder: hand them absolute paths (shipped names such as
+    'paper' are not files and pass unchanged)."""
+    if path is None:
+        return None
+    p = Path(path)
+    return str(p.resolve()) if p.exists() else path
 
 
 def run_demo(opts: DemoOptions, say: Callable[[str], None] = echo_print) -> dict[str, Any]:
@@ -579,7 +590,9 @@ def run_demo(opts: DemoOptions, say: Callable[[str], None] = echo_print) -> dict
         problem = _drive(session, opts, kind, say)
     finally:
         frames = session.gcs.seen.named.get("LNK_FRMS")
+        holds = sum(1 for t in session.gcs.texts("ap") if t.startswith(TEXT_STREAM_LOST))
         session.close()
+    result["autopilot_holds"] = holds  # stream losses (host stalls x speedup); ideally 0
     result["completed"] = not problem
     if problem:
         say(f"bimppi demo: NOT completed: {problem}")
@@ -729,7 +742,8 @@ def _summary(r: dict[str, Any]) -> str:
         f"  max |e| {f(r['max_abs_error_deg'])} deg, mean e {f(r['mean_error_deg'])} deg, "
         f"rms e {f(r['rms_error_deg'])} deg (rotation phase; e = phi - phi_ref)",
         f"  contact lost: {f(r['lost_contact'])}; frames sent {f(r['frames_sent'])}, "
-        f"rejected by the autopilot {f(r['frames_rejected'])}",
+        f"rejected by the autopilot {f(r['frames_rejected'])}; autopilot HOLDs "
+        f"{f(r.get('autopilot_holds'))}",
     ]
     plots = r.get("plots")
     if isinstance(plots, list):

@@ -19,7 +19,10 @@ def _run(tmp_path: Path, plan: str, config: str | None = None, seed: int = 1) ->
     result = run_demo(DemoOptions(plan=plan, rate=6.0, speedup=SPEEDUP, seed=seed,
                                   vehicle_config=config, out=tmp_path / plan),
                       say=lambda _s: None)
-    print(f"\n{plan} ({config or 'paper'}): {result}")
+    print(f"\n{plan} ({config or 'paper'}): " + ", ".join(
+        f"{k}={result.get(k)}" for k in ("completed", "lost_contact", "max_abs_error_deg",
+                                          "mean_error_deg", "rms_error_deg", "frames_sent",
+                                          "frames_rejected", "autopilot_holds")))
     return result
 
 
