@@ -165,7 +165,8 @@ class ModeManager:
     autopilot HEARTBEAT, the `request_*` methods for GCS commands; drain `events`.
 
     Events are tuples: ("mode", custom_mode) command the autopilot; ("text", severity, text);
-    ("reset", torque) re-synchronise the controller bumplessly to `torque`;
+    ("reset", torque) re-synchronise the controller bumplessly to `torque` (None: to its
+    own last torque);
     ("plan", plan or None, completed) persist / forget the running plan.
     """
 
@@ -464,8 +465,8 @@ class ModeManager:
     def autopilot_hold(self, holding: bool, tel: Telemetry) -> None:
         """The autopilot reported HOLD (STATUSTEXT or echo) or its end. Our frames were not
         applied meanwhile, so when it resumes, re-synchronise bumplessly: the controller
-        continues from the torque HOLD applied (zero differential), the reference from where
-        the vehicle is, and the push ramps from the HOLD collective back to the contact push.
+        continues from its last torque, the reference from where the vehicle is, and the push
+        ramps from the HOLD collective back to the contact push.
         """
         if holding:
             self._autopilot_holding = self.state in (State.RAMP_IN, State.I, State.PLAN,
@@ -581,7 +582,10 @@ class ModeManager:
     def _resume_after_hold(self, tel: Telemetry) -> None:
         t = tel.t
         hold = self.p.hold_push(tel.rc_throttle) if tel.rc_throttle is not None else 0.0
-        self.events.append(("reset", 0.0))
+        # None: continue from the controller's own last torque (it carries the gravity
+        # compensation the integrator had built; HOLD's zero differential is not a state the
+        # controller should restart from).
+        self.events.append(("reset", None))
         if self.state in (State.I, State.PLAN, State.RAMP_IN):
             self.ramp = Ramp(hold, self.p.contact_push_n, t, self.p.ramp_s)
             if self.state is State.PLAN:

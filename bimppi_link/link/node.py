@@ -477,7 +477,9 @@ class Node:
             elif kind == "reset":
                 tel = self.tel
                 ref, ref_dot = machine.reference.at(tel.t)
-                self.pipeline.controller.reset(tel.phi, tel.phi_dot, ref, ref_dot, event[1])
+                ctl = self.pipeline.controller
+                torque = ctl.last_torque if event[1] is None else event[1]
+                ctl.reset(tel.phi, tel.phi_dot, ref, ref_dot, torque)
             elif kind == "plan":
                 self._write_state_file(event[1] if not event[2] else None)
         if machine.regime is not self._regime_sent:

@@ -322,7 +322,7 @@ def test_resume_after_hold_is_bumpless(params: Params) -> None:
     d.tel.t += 0.5
     d.tel.phi = 0.4
     d.step()
-    assert d.resets[-1] == 0.0
+    assert d.resets[-1] is None  # from the controller's own last torque
     assert d.m.state is State.PLAN
     assert d.m.reference.at(d.tel.t)[0] == pytest.approx(0.4, abs=0.01)  # from where it is
     assert d.m.reference.end == end
