@@ -25,6 +25,7 @@ from bimppi_link.protocol import (
     ATTITUDE_RATE_HZ_DEFAULT,
     AUTOPILOT_COMPID,
     HEARTBEAT_PERIOD_S,
+    INSP_TMO_MS_DEFAULT,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
@@ -429,7 +430,10 @@ class Server:
     def run(self) -> int:
         tick_us = self.v.tick_us
         rate = self.speedup * 1e6  # simulated us per wall second
-        max_lag_us = 200_000
+        # At most this much simulated time is caught up in one burst after a host stall; the
+        # rest is dropped (simulated time slows). Kept well under INSP_TMO_MS, or a stalled
+        # host would make the vehicle HOLD although the companion never stopped streaming.
+        max_lag_us = min(20_000, INSP_TMO_MS_DEFAULT * 1000 // 5)
         wall0 = time.monotonic()
         sim0 = self.v.t_us
         self._emit()

@@ -71,6 +71,7 @@ MAV_STATE_CRITICAL = 5
 STATUSTEXT_LEN = 50
 MAX_CONTROL_DT_S = 0.05  # a longer gap is not integrated whole (the machine resyncs instead)
 REBOOT_BACKSTEP_MS = 1000  # time_boot_ms this far backwards = the autopilot restarted
+LIVE_RATE_HZ = 10.0  # LNK_REF/LNK_PHI/LNK_TAU to the ground station
 STATE_FILE_MAX_AGE_S = 600.0
 
 COMMAND_NAMES = {MAV_CMD_DO_SET_MODE: "SET_MODE", MAV_CMD_PLAN_START: "PLAN_START",
@@ -118,6 +119,7 @@ class Node:
         self.machine = ModeManager(params_from(cfg, settings, self.pipeline.mixer.max_push(),
                                                self.pipeline.curve))
         self.tel = Telemetry()
+        self._next_live = 0.0
         self.unwrapper = Unwrapper()
         self.stats = LoopStats()
         self.notifier = Notifier()
@@ -436,6 +438,8 @@ class Node:
         if not out.fault:
             self._send_frame(out.controls, ref, phi, out.torque)
             machine.frame_sent(t)
+        if wall >= self._next_live and self.gcs is not None:
+            self._send_live(wall, ref, phi, out.torque)
         age_ms = (time.monotonic() - wall) * 1e3
         stats.computed += 1
         stats.compute_sum += compute_us
@@ -446,6 +450,16 @@ class Node:
             stats.age_max = age_ms
         self.logs.sample(t, phi, ref, rate, out.torque_demand, out.torque, out.forces, out.pwm,
                          push, out.saturated, out.fault, age_ms, compute_us, state)
+
+    def _send_live(self, wall: float, ref: float, phi: float, torque: float) -> None:
+        """The reference, the angle and the torque for the ground station's status and watch
+        views, at LIVE_RATE_HZ on the GCS link only (the frames carry them to the autopilot)."""
+        self._next_live = wall + 1.0 / LIVE_RATE_HZ
+        boot = int((wall - self._start_wall) * 1000) & 0xFFFFFFFF
+        send = self.gcs.mav.named_value_float_send
+        send(boot, b"LNK_REF", ref)
+        send(boot, b"LNK_PHI", phi)
+        send(boot, b"LNK_TAU", torque)
 
     def _send_frame(self, controls: tuple[float, ...], ref: float, phi: float,
                     torque: float) -> None:

@@ -161,6 +161,9 @@ def test_flight_commands_status_and_report(tmp_path: Path,
         assert gcs("status", "--once", "--duration", "1", *s.args()) == 0
         out = capsys.readouterr().out
         assert "INSPECT (I)" in out and "companion  I" in out and "ACTIVE" in out, out
+        # the companion's live reference (LNK_REF) reaches the ground station: ref and error
+        live = next(line for line in out.splitlines() if line.strip().startswith("roll "))
+        assert "?°" not in live, live  # an unknown value renders as a padded '?°'
 
         assert gcs("abort", *s.args()) == ExitCode.ACCEPTED
         assert gcs("mode", "N", *s.args()) in (ExitCode.ACCEPTED, ExitCode.DENIED)
