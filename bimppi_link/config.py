@@ -1,8 +1,9 @@
 """Vehicle, controller, mixer and PWM-map configuration: YAML -> validated, frozen objects.
 
 A configuration file is either complete, or starts with ``extends: <name or path>`` and
-overrides only what it names (``configs/tuned.yaml`` extends the shipped ``paper`` vehicle).
-The shipped default is ``bimppi_link/data/paper.yaml``; docs/configuration.md lists each key.
+overrides only what it names. Two configurations ship in the package: ``paper`` (the
+default: the paper's vehicle and weights) and ``tuned`` (the paper's vehicle with the tuned
+controller of docs/tuning.md); docs/configuration.md lists each key.
 """
 
 from __future__ import annotations
@@ -105,6 +106,8 @@ class InspectionConfig:
                                   doc="push toward the pipe >= margin * m g")
     max_rate_deg_s: float = field(check=in_range(0.0, 90.0, open_low=True), doc="deg/s")
     collective_ramp_s: float = field(check=positive, doc="s, 0 -> contact push on entry")
+    plan_accel_deg_s2: float = field(check=positive,
+                                     doc="deg/s^2, how fast a plan reaches and sheds its rate")
 
 
 @dataclass(frozen=True)
@@ -135,30 +138,34 @@ class Config:
                               f"most {available:.2f} N")
 
 
-SHIPPED = {"paper": "paper.yaml"}
+SHIPPED = {"paper": "paper.yaml", "tuned": "tuned.yaml"}
 
 
 def shipped_text(name: str = "paper") -> str:
     return resources.files("bimppi_link.data").joinpath(SHIPPED[name]).read_text("utf-8")
 
 
-def _resolve(source: str | Path | None) -> dict[str, Any]:
-    """The raw mapping for a shipped name, a file path, or the default."""
-    if source is None or str(source) in SHIPPED:
-        import yaml
+def _resolve(source: str | Path | None, seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The raw mapping for a shipped name, a file path, or the default, `extends` applied."""
+    import yaml
 
-        data = yaml.safe_load(shipped_text(str(source or "paper")))
-        return data
-    path = Path(source)
-    data = schema.load_yaml(path)
+    name = str(source) if source is not None else "paper"
+    if name in seen:
+        raise ConfigError("extends", f"circular: {' -> '.join((*seen, name))}")
+    if name in SHIPPED:
+        data = yaml.safe_load(shipped_text(name))
+        here: Path | None = None
+    else:
+        here = Path(name)
+        data = schema.load_yaml(here)
     if not isinstance(data, dict):
-        raise ConfigError("", f"{path}: the top level must be a mapping")
+        raise ConfigError("", f"{name}: the top level must be a mapping")
     base = data.pop("extends", None)
     if base is not None:
         if not isinstance(base, str):
             raise ConfigError("extends", "must name a shipped configuration or a file")
-        base_source: str | Path = base if base in SHIPPED else path.parent / base
-        data = schema.deep_merge(_resolve(base_source), data)
+        base_source = base if base in SHIPPED or here is None else str(here.parent / base)
+        data = schema.deep_merge(_resolve(base_source, (*seen, name)), data)
     return data
 
 

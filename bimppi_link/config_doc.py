@@ -10,10 +10,12 @@ from .schema import describe
 HEADER = """# Vehicle and controller configuration
 
 Generated from the schema in `bimppi_link/config.py` by `python -m bimppi_link.config_doc`
-(a test fails when this file and the schema disagree). The shipped default is
-`bimppi_link/data/paper.yaml`; `configs/tuned.yaml` shows how a file `extends: paper` and
-overrides only what it names. Every value is checked when loaded; an error names the key
-(`vehicle.mass_kg: must be > 0, got -1.0`) and nothing is used from a refused file.
+(a test fails when this file and the schema disagree). Two configurations ship in the
+package and can be named instead of a path: `paper` (`bimppi_link/data/paper.yaml`, the
+default) and `tuned` (`bimppi_link/data/tuned.yaml`), which shows how a file
+`extends: paper` and overrides only what it names. Every value is checked when loaded; an
+error names the key (`vehicle.mass_kg: must be > 0, got -1.0`) and nothing is used from a
+refused file.
 
 | key | type | meaning (units first) |
 |---|---|---|

@@ -699,13 +699,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--plan", choices=list(PLAN_KINDS), default="full")
     p.add_argument("--controller", choices=("sdre", "integral_sdre", "servo_sdre", "pid"),
                    help="controller kind (default: the vehicle config's)")
-    p.add_argument("--config", metavar="YAML|NAME",
-                   help="vehicle/controller configuration (e.g. configs/tuned.yaml)")
+    p.add_argument("--config", metavar="YAML|NAME", default="tuned",
+                   help="vehicle/controller configuration: a file, or a shipped name "
+                        "(default 'tuned'; 'paper' for the paper's weights)")
     p.add_argument("--companion-config", metavar="YAML", help="companion settings file")
     p.add_argument("--rate", type=float, default=6.0, help="roll rate, deg/s (default 6)")
     p.add_argument("--direction", type=int, choices=(1, -1), default=1)
-    p.add_argument("--speedup", type=float, default=5.0,
-                   help="SITL simulated seconds per wall second (default 5)")
+    p.add_argument("--speedup", type=float, default=3.0,
+                   help="SITL simulated seconds per wall second (default 3: a host stall "
+                        "longer than INSP_TMO_MS / speedup makes the autopilot HOLD)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", metavar="DIR", type=Path,
                    help="output folder (default ./bimppi-demo-PLAN-TIMESTAMP)")

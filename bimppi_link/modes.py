@@ -86,6 +86,7 @@ class Params:
     contact_push_n: float  # the node's push in I: contact_margin m g
     max_push_n: float  # the largest push the motors can give
     max_rate_deg_s: float
+    plan_accel: float  # rad/s^2: plans reach and shed their rate this fast
     ramp_s: float  # collective ramp through the motor reversal
     landing_tolerance: float  # rad: how close to top/bottom counts as landed on the pipe
     end_tolerance: float  # rad: how close to the end angle counts as arrived
@@ -160,13 +161,17 @@ def _deg(rad: float) -> float:
     return math.degrees(rad)
 
 
+# The "reset" event's torque for "hold the vehicle at its current angle" (see ModeManager).
+RESET_TO_HOLD_ANGLE = "hold-angle"
+
+
 class ModeManager:
     """The state machine. Call `sample` once per valid attitude sample, `autopilot` on every
     autopilot HEARTBEAT, the `request_*` methods for GCS commands; drain `events`.
 
     Events are tuples: ("mode", custom_mode) command the autopilot; ("text", severity, text);
-    ("reset", torque) re-synchronise the controller bumplessly to `torque` (None: to its
-    own last torque);
+    ("reset", torque) re-synchronise the controller bumplessly to `torque` (RESET_TO_HOLD_ANGLE:
+    to the torque that holds the vehicle at its current angle against the model's gravity);
     ("plan", plan or None, completed) persist / forget the running plan.
     """
 
@@ -376,7 +381,7 @@ class ModeManager:
         self.plan_completed = False
         self._settle_t = None
         self.state = State.PLAN
-        self.reference = Reference(tel.phi, plan.end, plan.rate, tel.t)
+        self.reference = Reference(tel.phi, plan.end, plan.rate, tel.t, self.p.plan_accel)
         self.events.append(("plan", plan, False))
 
     def request_abort(self, tel: Telemetry) -> Decision:
@@ -582,10 +587,11 @@ class ModeManager:
     def _resume_after_hold(self, tel: Telemetry) -> None:
         t = tel.t
         hold = self.p.hold_push(tel.rc_throttle) if tel.rc_throttle is not None else 0.0
-        # None: continue from the controller's own last torque (it carries the gravity
-        # compensation the integrator had built; HOLD's zero differential is not a state the
-        # controller should restart from).
-        self.events.append(("reset", None))
+        # During HOLD gravity may have rolled the vehicle a long way (toward the bottom), and
+        # the torque the controller had before is the gravity compensation of another angle,
+        # possibly of the other sign. Restart from what holds the vehicle where it is now;
+        # the integrator then only has to remove the model's error.
+        self.events.append(("reset", RESET_TO_HOLD_ANGLE))
         if self.state in (State.I, State.PLAN, State.RAMP_IN):
             self.ramp = Ramp(hold, self.p.contact_push_n, t, self.p.ramp_s)
             if self.state is State.PLAN:
@@ -609,7 +615,7 @@ class ModeManager:
         hold = self.p.hold_push(tel.rc_throttle) if tel.rc_throttle is not None else 0.0
         self.ramp = Ramp(min(hold, self.p.contact_push_n), self.p.contact_push_n, t,
                          self.p.ramp_s)
-        self.events.append(("reset", 0.0))
+        self.events.append(("reset", RESET_TO_HOLD_ANGLE))  # adopted anywhere on the pipe
         if plan is not None:
             self.plan = plan
             self.plan_completed = False
@@ -648,6 +654,7 @@ def params_from(cfg: Any, companion: Any, max_push_n: float, curve: Any) -> Para
         contact_push_n=cfg.inspection.contact_margin * v.weight_n,
         max_push_n=max_push_n,
         max_rate_deg_s=cfg.inspection.max_rate_deg_s,
+        plan_accel=math.radians(cfg.inspection.plan_accel_deg_s2),
         ramp_s=cfg.inspection.collective_ramp_s,
         landing_tolerance=math.radians(g.landing_tolerance_deg),
         end_tolerance=math.radians(g.end_tolerance_deg),

@@ -74,6 +74,14 @@ class InspectionPipeline:
         self.contact_push = cfg.inspection.contact_margin * cfg.vehicle.weight_n
         self._outputs = self.allocation.output_of_motor
 
+    def holding_torque(self, phi: float, push: float) -> float:
+        """N m: what keeps the vehicle static at `phi` by the model (cancels its gravity
+        torque), within what the mixer can give beside `push`."""
+        if not (math.isfinite(phi) and math.isfinite(push)):
+            return 0.0
+        lo, hi = self.mixer.roll_torque_limits(push)
+        return min(max(-self.plant.gravity_torque(phi), lo), hi)
+
     def step(self, phi: float, phi_dot: float, phi_ref: float, phi_ref_dot: float, dt: float,
              push: float) -> InspectionOutput:
         """One sample. Never raises on bad numbers: a non-finite input gives neutral output."""

@@ -117,21 +117,40 @@ def make_plan(kind: int | float, rate_deg_s: float, direction: float, phi: float
 
 
 class Reference:
-    """phi_ref(t): a ramp from `start` toward `end` at `rate`, then a hold at `end`.
+    """phi_ref(t): from `start` toward `end` at `rate`, then a hold at `end`.
 
+    With a finite `accel` (rad/s^2) the rate is reached and shed at that acceleration (a
+    trapezoidal velocity profile, triangular when the distance is short), as ArduPilot's
+    own trajectories are limited: the vehicle, at rest and held by friction on the pipe, is
+    never asked for a step in speed. With accel = inf it is the paper's straight a t.
     A hold is a Reference whose start equals its end. `at(t)` is cheap and allocation-free
     apart from the returned tuple.
     """
 
-    __slots__ = ("direction", "end", "rate", "start", "t0")
+    __slots__ = ("accel", "cruise", "direction", "distance", "end", "peak", "rate", "start",
+                 "t0", "t_accel", "t_total")
 
-    def __init__(self, start: float, end: float, rate: float, t0: float) -> None:
+    def __init__(self, start: float, end: float, rate: float, t0: float,
+                 accel: float = math.inf) -> None:
         self.start = start
         self.end = end
         self.rate = abs(rate)
         self.t0 = t0
+        self.accel = accel
+        self.distance = abs(end - start)
         self.direction = 0.0 if end == start or self.rate == 0.0 \
             else math.copysign(1.0, end - start)
+        if self.direction == 0.0:
+            self.peak = self.t_accel = self.cruise = self.t_total = 0.0
+            return
+        peak = self.rate
+        if math.isfinite(accel) and peak * peak / accel > self.distance:
+            peak = math.sqrt(accel * self.distance)  # too short to reach the rate
+        self.peak = peak
+        self.t_accel = peak / accel if math.isfinite(accel) else 0.0
+        ramp_distance = 0.5 * peak * self.t_accel
+        self.cruise = (self.distance - 2.0 * ramp_distance) / peak
+        self.t_total = 2.0 * self.t_accel + self.cruise
 
     @classmethod
     def hold(cls, angle: float, t0: float = 0.0) -> Reference:
@@ -139,17 +158,26 @@ class Reference:
 
     def restart(self, phi: float, t: float) -> None:
         """Continue toward the same end from the angle `phi` at time t (no jump)."""
-        self.__init__(phi, self.end, self.rate, t)  # type: ignore[misc]
+        self.__init__(phi, self.end, self.rate, t, self.accel)  # type: ignore[misc]
 
     def done(self, t: float) -> bool:
-        return self.direction == 0.0 or \
-            self.rate * max(t - self.t0, 0.0) >= abs(self.end - self.start)
+        return self.direction == 0.0 or t - self.t0 >= self.t_total
 
     def at(self, t: float) -> tuple[float, float]:
         """(phi_ref rad, phi_ref_dot rad/s) at autopilot time t (s)."""
         if self.direction == 0.0:
             return self.end, 0.0
-        travelled = self.rate * max(t - self.t0, 0.0)
-        if travelled >= abs(self.end - self.start):
+        tau = t - self.t0
+        if tau <= 0.0:
+            return self.start, (0.0 if self.t_accel > 0.0 else self.direction * self.peak)
+        if tau >= self.t_total:
             return self.end, 0.0
-        return self.start + self.direction * travelled, self.direction * self.rate
+        ta, peak, d = self.t_accel, self.peak, self.direction
+        if tau < ta:
+            a = peak / ta
+            return self.start + d * 0.5 * a * tau * tau, d * a * tau
+        if tau <= ta + self.cruise:
+            return self.start + d * (0.5 * peak * ta + peak * (tau - ta)), d * peak
+        left = self.t_total - tau
+        a = peak / ta
+        return self.end - d * 0.5 * a * left * left, d * a * left

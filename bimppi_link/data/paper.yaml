@@ -34,6 +34,7 @@ inspection:
   contact_margin: 1.3          # push toward the pipe = 1.3 m g (must exceed 1)
   max_rate_deg_s: 20.0         # deg/s: largest roll rate a plan may ask for
   collective_ramp_s: 1.0       # s: collective ramp through the motor reversal
+  plan_accel_deg_s2: 10.0      # deg/s^2: a plan reaches 6 deg/s in 0.6 s (the paper: a step)
 
 pwm:
   deadband_us: 20              # us each side of 1500 where a 3D ESC gives no thrust

@@ -24,7 +24,7 @@ from typing import Any
 
 from ..config import Config
 from ..control import make_controller
-from ..modes import ModeManager, State, Telemetry, params_from
+from ..modes import RESET_TO_HOLD_ANGLE, ModeManager, State, Telemetry, params_from
 from ..pipeline import InspectionPipeline, Unwrapper
 from ..plans import Plan
 from ..plant import PipeRotation
@@ -492,7 +492,9 @@ class Node:
                 tel = self.tel
                 ref, ref_dot = machine.reference.at(tel.t)
                 ctl = self.pipeline.controller
-                torque = ctl.last_torque if event[1] is None else event[1]
+                torque = event[1]
+                if torque == RESET_TO_HOLD_ANGLE:
+                    torque = self.pipeline.holding_torque(tel.phi, machine.push(tel.t))
                 ctl.reset(tel.phi, tel.phi_dot, ref, ref_dot, torque)
             elif kind == "plan":
                 self._write_state_file(event[1] if not event[2] else None)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bimppi_link.modes import ModeManager, Params, State
+from bimppi_link.modes import RESET_TO_HOLD_ANGLE, ModeManager, Params, State
 from bimppi_link.protocol import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
@@ -322,7 +322,8 @@ def test_resume_after_hold_is_bumpless(params: Params) -> None:
     d.tel.t += 0.5
     d.tel.phi = 0.4
     d.step()
-    assert d.resets[-1] is None  # from the controller's own last torque
+    # from the torque that holds the vehicle where HOLD left it, not the pre-HOLD torque
+    assert d.resets[-1] == RESET_TO_HOLD_ANGLE
     assert d.m.state is State.PLAN
     assert d.m.reference.at(d.tel.t)[0] == pytest.approx(0.4, abs=0.01)  # from where it is
     assert d.m.reference.end == end
@@ -336,7 +337,7 @@ def test_adopt_after_node_restart(params: Params) -> None:
     plan = make_plan(0, 6, 1, 0.0, 20, params.landing_tolerance)
     d.m.adopt(plan)
     d.step()
-    assert d.m.state is State.PLAN and d.resets == [0.0]
+    assert d.m.state is State.PLAN and d.resets == [RESET_TO_HOLD_ANGLE]
     assert d.m.reference.at(d.tel.t)[0] == pytest.approx(1.0, abs=0.01)
     d2 = Driver(params, telemetry(mode=INSPECT, phi=1.0))  # no saved plan: hold
     d2.step()

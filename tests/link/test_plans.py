@@ -69,3 +69,32 @@ def test_reference_is_between_start_and_end_and_continuous(start: float, end: fl
     assert min(start, end) - 1e-9 <= ref <= max(start, end) + 1e-9
     ref2, _ = r.at(t + 0.01)
     assert abs(ref2 - ref) <= rate * 0.01 + 1e-9
+
+
+@given(start=st.floats(-20, 20), end=st.floats(-20, 20), rate=st.floats(0.01, 2),
+       accel=st.floats(0.05, 5))
+def test_accelerated_reference_respects_rate_and_acceleration(start: float, end: float,
+                                                              rate: float,
+                                                              accel: float) -> None:
+    r = Reference(start, end, rate, 0.0, accel)
+    assert r.at(0.0) == (start, 0.0)  # from rest: no step in speed
+    steps = 400
+    dt = (r.t_total + 1.0) / steps
+    prev_ref, prev_vel = r.at(0.0)
+    for k in range(1, steps + 1):
+        ref, vel = r.at(k * dt)
+        assert min(start, end) - 1e-9 <= ref <= max(start, end) + 1e-9
+        assert abs(vel) <= rate + 1e-9
+        assert abs(vel - prev_vel) <= accel * dt + 1e-9
+        assert abs(ref - prev_ref) <= rate * dt + 1e-9
+        prev_ref, prev_vel = ref, vel
+    assert r.at(r.t_total) == (end, 0.0) and r.done(r.t_total)
+
+
+def test_accelerated_reference_profile_values() -> None:
+    r = Reference(0.0, 1.0, 0.1, 0.0, 0.2)  # 0.5 s to reach 0.1 rad/s, covering 0.025 rad
+    assert r.at(0.25) == (pytest.approx(0.00625), pytest.approx(0.05))
+    assert r.at(5.0) == (pytest.approx(0.025 + 0.1 * 4.5), pytest.approx(0.1))
+    assert r.t_total == pytest.approx(10.5)
+    short = Reference(0.0, 0.01, 1.0, 0.0, 1.0)  # too short to reach the rate: triangle
+    assert short.peak == pytest.approx(0.1) and short.t_total == pytest.approx(0.2)

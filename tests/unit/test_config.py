@@ -170,3 +170,16 @@ def test_configuration_doc_matches_the_schema() -> None:
     root = Path(__file__).resolve().parents[2]
     assert (root / "docs" / "configuration.md").read_text() == render(), \
         "regenerate with: python -m bimppi_link.config_doc > docs/configuration.md"
+
+
+def test_shipped_names_and_their_file_twins_agree() -> None:
+    root = Path(__file__).resolve().parents[2]
+    assert config.load("tuned") == config.load(root / "configs" / "tuned.yaml")
+    assert config.load("tuned").vehicle == config.load("paper").vehicle
+
+
+def test_circular_extends_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\n")
+    with pytest.raises(ConfigError, match="circular"):
+        config.load(tmp_path / "a.yaml")

@@ -148,3 +148,17 @@ def test_reverse_flight_mirrors_thrust() -> None:
     mix = MIXER.mix_flight(Regime.R, -12.0, 0.2, 0.0, 0.0)
     assert not mix.saturated and all(f <= 0.0 for f in mix.forces)
     assert ALLOC.wrench(mix.forces)[0] == pytest.approx(-12.0)
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.7, 1.5707963, 2.5, 3.1415926, -1.2, 8.0])
+def test_holding_torque_cancels_the_models_gravity(phi: float) -> None:
+    pipe = InspectionPipeline(CFG)
+    tau = pipe.holding_torque(phi, PUSH)
+    assert tau + pipe.plant.gravity_torque(phi) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_holding_torque_is_bounded_and_safe() -> None:
+    pipe = InspectionPipeline(CFG)
+    lo, hi = pipe.mixer.roll_torque_limits(0.99 * pipe.mixer.max_push())
+    assert lo <= pipe.holding_torque(1.5707963, 0.99 * pipe.mixer.max_push()) <= hi
+    assert pipe.holding_torque(math.nan, PUSH) == 0.0
