@@ -49,6 +49,9 @@ PLAN_KINDS = {name: kind for kind, name in PLAN_NAMES.items()}
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent  # holds bimppi_link/ (and sitl/)
 
 
+
+DEFAULT_SPEEDUP = 3.0  # SITL speedup: 33 ms of host stall before a HOLD
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -472,7 +475,7 @@ class DemoOptions:
     companion_config: str | None = None
     rate: float = 6.0
     direction: int = 1
-    speedup: float = 5.0
+    speedup: float = DEFAULT_SPEEDUP
     seed: int = 1
     out: Path | None = None
     sitl_config: Path | None = None
@@ -705,9 +708,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--companion-config", metavar="YAML", help="companion settings file")
     p.add_argument("--rate", type=float, default=6.0, help="roll rate, deg/s (default 6)")
     p.add_argument("--direction", type=int, choices=(1, -1), default=1)
-    p.add_argument("--speedup", type=float, default=3.0,
-                   help="SITL simulated seconds per wall second (default 3: a host stall "
-                        "longer than INSP_TMO_MS / speedup makes the autopilot HOLD)")
+    p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP,
+                   help=f"SITL simulated seconds per wall second (default {DEFAULT_SPEEDUP:g}: "
+                        "a host stall longer than INSP_TMO_MS / speedup makes the autopilot "
+                        "HOLD)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", metavar="DIR", type=Path,
                    help="output folder (default ./bimppi-demo-PLAN-TIMESTAMP)")
