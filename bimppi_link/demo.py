@@ -47,10 +47,8 @@ from .protocol import (
 
 PLAN_KINDS = {name: kind for kind, name in PLAN_NAMES.items()}
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent  # holds bimppi_link/ (and sitl/)
-
-
-
 DEFAULT_SPEEDUP = 3.0  # SITL speedup: 33 ms of host stall before a HOLD
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
