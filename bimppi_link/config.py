@@ -145,28 +145,10 @@ def shipped_text(name: str = "paper") -> str:
     return resources.files("bimppi_link.data").joinpath(SHIPPED[name]).read_text("utf-8")
 
 
-def _resolve(source: str | Path | None, seen: tuple[str, ...] = ()) -> dict[str, Any]:
+def _resolve(source: str | Path | None) -> dict[str, Any]:
     """The raw mapping for a shipped name, a file path, or the default, `extends` applied."""
-    import yaml
-
-    name = str(source) if source is not None else "paper"
-    if name in seen:
-        raise ConfigError("extends", f"circular: {' -> '.join((*seen, name))}")
-    if name in SHIPPED:
-        data = yaml.safe_load(shipped_text(name))
-        here: Path | None = None
-    else:
-        here = Path(name)
-        data = schema.load_yaml(here)
-    if not isinstance(data, dict):
-        raise ConfigError("", f"{name}: the top level must be a mapping")
-    base = data.pop("extends", None)
-    if base is not None:
-        if not isinstance(base, str):
-            raise ConfigError("extends", "must name a shipped configuration or a file")
-        base_source = base if base in SHIPPED or here is None else str(here.parent / base)
-        data = schema.deep_merge(_resolve(base_source, (*seen, name)), data)
-    return data
+    shipped = {name: (lambda n=name: shipped_text(n)) for name in SHIPPED}
+    return schema.load_layered(source if source is not None else "paper", shipped)
 
 
 def load(source: str | Path | None = None) -> Config:

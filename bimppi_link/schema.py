@@ -181,6 +181,38 @@ def load_yaml(path: str | Path) -> Any:
             from None
 
 
+def load_layered(source: str | Path, shipped: Mapping[str, Callable[[], str]] | None = None,
+                 _seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The raw mapping of a configuration with its ``extends:`` chain merged in.
+
+    `source` is a file path or, when it is a key of `shipped`, a configuration shipped with
+    the package (the callable returns its YAML text). A file's ``extends`` names a shipped
+    configuration or a path relative to the file; each layer overrides what it names.
+    """
+    shipped = shipped or {}
+    name = str(source)
+    if name in _seen:
+        raise ConfigError("extends", f"circular: {' -> '.join((*_seen, name))}")
+    here: Path | None = None
+    if name in shipped:
+        data = yaml.safe_load(shipped[name]())
+    else:
+        here = Path(name)
+        data = load_yaml(here)
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError("", f"{name}: the top level must be a mapping")
+    base = data.pop("extends", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError("extends", "must name a shipped configuration or a file"
+                              if shipped else "must name a file")
+        base_source = base if base in shipped or here is None else str(here.parent / base)
+        data = deep_merge(load_layered(base_source, shipped, (*_seen, name)), data)
+    return data
+
+
 def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
     """`override` on top of `base`, mapping by mapping (lists replace whole)."""
     out = dict(base)

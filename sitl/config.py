@@ -198,17 +198,7 @@ def load(source: str | Path | None = None) -> SimConfig:
 
 
 def _resolve(path: Path) -> dict[str, Any]:
-    data = schema.load_yaml(path)
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError("", f"{path}: the top level must be a mapping")
-    base = data.pop("extends", None)
-    if base is not None:
-        if not isinstance(base, str):
-            raise ConfigError("extends", "must name a file")
-        data = schema.deep_merge(_resolve(path.parent / base), data)
-    return data
+    return schema.load_layered(path)
 
 
 def resolve_file(path: str | Path) -> dict[str, Any]:
