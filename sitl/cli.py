@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--truth-log", metavar="FILE", help="write the true state as CSV")
     p.add_argument("--config", metavar="FILE", help="sim config YAML (see docs/sitl.md)")
     p.add_argument("--quiet", action="store_true", help="no event lines on stderr")
+    from .json_backend import add_arguments as add_json_arguments
+
+    add_json_arguments(p)
 
 
 def register(subparsers: Any) -> None:
@@ -56,6 +59,10 @@ def run(args: argparse.Namespace) -> int:
         for name in pilot_mod.shipped():
             print(name)
         return 0
+    if getattr(args, "json_backend", False):
+        from . import json_backend
+
+        return json_backend.run(args)
     if not args.speedup > 0:
         return _fail(f"--speedup must be > 0, got {args.speedup}")
     try:
