@@ -1,0 +1,323 @@
+"""Start a patched ArduCopter SITL flown on the project's JSON physics backend.
+
+    bimppi sitl --json-backend          (python -m sitl --json-backend: the pipe world)
+    arducopter --model JSON ...         (the real firmware, lockstep with the backend)
+
+both on loopback, in a temporary directory (ArduPilot writes eeprom.bin, logs/ and
+terrain/ into its working directory). The companion's MAVLink link is ArduPilot's SERIAL0
+as ``udpclient`` to a free port, so a client connects with ``udpin:127.0.0.1:PORT``; a
+second link (SERIAL1) goes to another free port for a ground station.
+
+Environment:
+    BIMPPI_ARDUPILOT_SITL       path of the arducopter SITL binary (required; it is copied
+                                into the run directory first, so a rebuild cannot change it
+                                under a running test)
+    BIMPPI_ARDUPILOT_DEFAULTS   ArduCopter's default parameter file(s), comma-separated
+                                (e.g. Tools/autotest/default_params/copter.parm of the
+                                ArduPilot tree); optional
+    BIMPPI_ARDUPILOT_SPEEDUP    ArduPilot --speedup (default 1)
+    BIMPPI_ARDUPILOT_INSTANCE   ArduPilot -I (default 7: its fixed ports are 5760 + 10 I ...)
+    BIMPPI_ARDUPILOT_BOOT_TIMEOUT  wall seconds to wait for a usable autopilot (default 180)
+
+Parameters: the defaults above, then firmware_patch/params/bimppi.parm from this
+repository, then tests/ardupilot/sitl-overrides.parm (SITL-only relaxations).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+FRAME_PARAMS = REPO / "firmware_patch" / "params" / "bimppi.parm"
+SITL_OVERRIDES = HERE / "sitl-overrides.parm"
+
+ENV_BINARY = "BIMPPI_ARDUPILOT_SITL"
+ENV_DEFAULTS = "BIMPPI_ARDUPILOT_DEFAULTS"
+ENV_SPEEDUP = "BIMPPI_ARDUPILOT_SPEEDUP"
+ENV_INSTANCE = "BIMPPI_ARDUPILOT_INSTANCE"
+ENV_BOOT_TIMEOUT = "BIMPPI_ARDUPILOT_BOOT_TIMEOUT"
+
+# EKF_STATUS_REPORT flags the harness waits for before handing the autopilot over
+EKF_ATTITUDE = 1
+EKF_VELOCITY_VERT = 4
+EKF_POS_VERT_ABS = 32
+EKF_UNINITIALIZED = 1024
+EKF_READY = EKF_ATTITUDE | EKF_VELOCITY_VERT | EKF_POS_VERT_ABS
+MSG_EKF_STATUS_REPORT = 193
+
+
+def skip_reason() -> str | None:
+    """Why the ArduPilot tests cannot run here, or None."""
+    binary = os.environ.get(ENV_BINARY)
+    if not binary:
+        return (f"{ENV_BINARY} not set: no patched ArduCopter SITL binary to run against "
+                "(see docs/ardupilot-sitl.md)")
+    if not os.access(binary, os.X_OK):
+        return f"{ENV_BINARY}={binary} is not an executable file"
+    if not FRAME_PARAMS.is_file():
+        return ("firmware_patch/params/bimppi.parm is missing from this checkout: the "
+                "frame parameters of the patched firmware are needed")
+    for d in _defaults():
+        if not d.is_file():
+            return f"{ENV_DEFAULTS}: {d} is not a file"
+    return None
+
+
+def _defaults() -> list[Path]:
+    raw = os.environ.get(ENV_DEFAULTS, "")
+    return [Path(p).resolve() for p in raw.split(",") if p.strip()]
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class HarnessError(RuntimeError):
+    pass
+
+
+def _tail(path: Path, n: int = 40) -> str:
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return "(no log)"
+    return "\n".join(lines[-n:])
+
+
+def _nice() -> None:  # in the child: ArduPilot and the backend yield to the tests
+    os.nice(5)
+
+
+@dataclass
+class ArduPilotSitl:
+    """One ArduCopter SITL + JSON backend pair. `start()`, then `url`, then `stop()`."""
+
+    workdir: Path
+    binary: Path = field(default_factory=lambda: Path(os.environ[ENV_BINARY]))
+    speedup: float = field(default_factory=lambda: float(os.environ.get(ENV_SPEEDUP, "1")))
+    instance: int = field(default_factory=lambda: int(os.environ.get(ENV_INSTANCE, "7")))
+    boot_timeout_s: float = field(
+        default_factory=lambda: float(os.environ.get(ENV_BOOT_TIMEOUT, "180")))
+    seed: int = 0
+    scenario: str | None = None  # backend start pose (a sitl scenario name or file)
+    extra_params: list[Path] = field(default_factory=list)
+    json_port: int = field(default_factory=free_udp_port)
+    mav_port: int = field(default_factory=free_udp_port)
+    gcs_port: int = field(default_factory=free_udp_port)
+    backend: subprocess.Popen[bytes] | None = None
+    autopilot: subprocess.Popen[bytes] | None = None
+
+    @property
+    def url(self) -> str:
+        """The companion's connection string (ArduPilot SERIAL0 sends to it)."""
+        return f"udpin:127.0.0.1:{self.mav_port}"
+
+    @property
+    def gcs_url(self) -> str:
+        return f"udpin:127.0.0.1:{self.gcs_port}"
+
+    @property
+    def backend_log(self) -> Path:
+        return self.workdir / "backend.log"
+
+    @property
+    def autopilot_log(self) -> Path:
+        return self.workdir / "arducopter.log"
+
+    @property
+    def truth_log(self) -> Path:
+        return self.workdir / "truth.csv"
+
+    def param_files(self) -> list[Path]:
+        return [*_defaults(), FRAME_PARAMS, SITL_OVERRIDES, *self.extra_params]
+
+    def command(self, binary: Path) -> list[str]:
+        return [str(binary), "--model", "JSON", "--speedup", f"{self.speedup:g}",
+                "--defaults", ",".join(str(p) for p in self.param_files()),
+                f"-I{self.instance}",
+                # after -I, which would add 10 x instance to it
+                "--sim-port-out", str(self.json_port),
+                "--serial0", f"udpclient:127.0.0.1:{self.mav_port}",
+                "--serial1", f"udpclient:127.0.0.1:{self.gcs_port}",
+                "--serial2", "none"]
+
+    def describe(self) -> str:
+        return (f"ArduCopter SITL ({self.binary}) on the JSON backend: json udp {self.json_port}"
+                f", companion {self.url}, gcs {self.gcs_url}, speedup {self.speedup:g}, "
+                f"instance {self.instance}, run dir {self.workdir}")
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self) -> None:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        binary = self.workdir / "arducopter"
+        shutil.copy2(self.binary, binary)
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+        cmd = [sys.executable, "-m", "sitl", "--json-backend", "--json-port",
+               str(self.json_port), "--seed", str(self.seed), "--truth-log",
+               str(self.truth_log)]
+        if self.scenario:
+            cmd += ["--scenario", self.scenario]
+        with self.backend_log.open("wb") as fh:
+            self.backend = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT,
+                                            cwd=self.workdir, env=env, preexec_fn=_nice)
+        self._wait_for_log(self.backend, self.backend_log, "JSON backend for ArduPilot SITL",
+                           30.0, "the JSON backend")
+        with self.autopilot_log.open("wb") as fh:
+            self.autopilot = subprocess.Popen(self.command(binary), stdout=fh,
+                                              stderr=subprocess.STDOUT, cwd=self.workdir,
+                                              preexec_fn=_nice)
+        try:
+            self.wait_ready()
+        except BaseException:
+            self.stop()
+            raise
+
+    def _wait_for_log(self, proc: subprocess.Popen[bytes], log: Path, text: str,
+                      timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if proc.poll() is not None:
+                raise HarnessError(f"{what} exited ({proc.returncode}):\n{_tail(log)}")
+            if text in log.read_text(errors="replace"):
+                return
+            time.sleep(0.05)
+        raise HarnessError(f"{what} did not start within {timeout:g} s:\n{_tail(log)}")
+
+    def check_alive(self) -> None:
+        for proc, log, what in ((self.backend, self.backend_log, "the JSON backend"),
+                                (self.autopilot, self.autopilot_log, "ArduCopter SITL")):
+            if proc is not None and proc.poll() is not None:
+                raise HarnessError(f"{what} exited ({proc.returncode}):\n{_tail(log)}")
+
+    def wait_ready(self) -> None:
+        """HEARTBEAT from compid 1, then the EKF's attitude and height solution."""
+        os.environ.setdefault("MAVLINK20", "1")
+        from pymavlink import mavutil
+
+        deadline = time.monotonic() + self.boot_timeout_s
+        conn = mavutil.mavlink_connection(self.url, source_system=1, source_component=191)
+        try:
+            hb = None
+            while hb is None:
+                self._check_deadline(deadline, "a HEARTBEAT")
+                m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+                if m is not None and m.get_srcComponent() == 1:
+                    hb = m
+            sysid = hb.get_srcSystem()
+            last_ask = 0.0
+            while True:
+                self._check_deadline(deadline, "EKF attitude and height")
+                now = time.monotonic()
+                if now - last_ask > 2.0:
+                    last_ask = now
+                    conn.mav.command_long_send(sysid, 1, 511, 0, MSG_EKF_STATUS_REPORT,
+                                               200_000, 0, 0, 0, 0, 0)
+                m = conn.recv_match(type="EKF_STATUS_REPORT", blocking=True, timeout=0.5)
+                if m is not None and m.flags & EKF_READY == EKF_READY \
+                        and not m.flags & EKF_UNINITIALIZED:
+                    break
+            conn.mav.command_long_send(sysid, 1, 511, 0, MSG_EKF_STATUS_REPORT, 0, 0, 0, 0,
+                                       0, 0)
+        finally:
+            conn.close()
+
+    def _check_deadline(self, deadline: float, what: str) -> None:
+        self.check_alive()
+        if time.monotonic() > deadline:
+            raise HarnessError(f"no {what} from ArduCopter SITL within "
+                               f"{self.boot_timeout_s:g} s wall ({self.describe()}):\n"
+                               f"{_tail(self.autopilot_log)}\n--- backend:\n"
+                               f"{_tail(self.backend_log)}")
+
+    def stop(self) -> None:
+        """ArduPilot first (it would re-send servo packets to a missing backend), then the
+        backend; SIGTERM, then SIGKILL after 10 s."""
+        for proc in (self.autopilot, self.backend):
+            if proc is None or proc.poll() is not None:
+                continue
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
+
+    def __enter__(self) -> ArduPilotSitl:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+
+# --- running another suite against the harness --------------------------------------------
+@dataclass(frozen=True)
+class CaseResult:
+    name: str  # the test's name within its module, with parameters: test_x[a]
+    outcome: str  # passed | failed | error | skipped
+    message: str = ""
+
+
+def collect(suite: str, env: dict[str, str] | None = None,
+            extra: list[str] | None = None) -> list[str]:
+    """Test names (function[params]) that `pytest --collect-only` finds under `suite`."""
+    r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
+                        "-p", "no:cacheprovider", suite, *(extra or [])],
+                       cwd=REPO, env=_env(env), capture_output=True, text=True, timeout=300)
+    names = [line.split("::", 1)[1] for line in r.stdout.splitlines() if "::" in line]
+    if not names:
+        raise HarnessError(f"collecting {suite} found nothing:\n{r.stdout}\n{r.stderr}")
+    return names
+
+
+def run_suite(suite: str, url: str, out_dir: Path, env: dict[str, str] | None = None,
+              extra: list[str] | None = None, timeout_s: float = 3600) -> dict[str, CaseResult]:
+    """Run `pytest suite` in a subprocess with BIMPPI_AUTOPILOT_URL=url; results by name."""
+    import xml.etree.ElementTree as ET
+
+    name = suite.strip("/").replace("/", "_")
+    xml = out_dir / f"{name}.xml"
+    out = out_dir / f"{name}.out"
+    e = {"BIMPPI_AUTOPILOT_URL": url, **(env or {})}
+    with out.open("w") as fh:
+        r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-rA",
+                            "-o", "junit_family=xunit1", f"--junitxml={xml}", suite,
+                            *(extra or [])],
+                           cwd=REPO, env=_env(e), stdout=fh, stderr=subprocess.STDOUT,
+                           timeout=timeout_s)
+    if not xml.is_file():
+        raise HarnessError(f"pytest {suite} wrote no results (exit {r.returncode}):\n"
+                           f"{_tail(out)}")
+    results: dict[str, CaseResult] = {}
+    for case in ET.parse(xml).getroot().iter("testcase"):
+        n = case.get("name", "?")
+        outcome, message = "passed", ""
+        for tag in ("failure", "error", "skipped"):
+            el = case.find(tag)
+            if el is not None:
+                outcome = "failed" if tag == "failure" else tag
+                message = (el.get("message") or "") + "\n" + (el.text or "")
+                break
+        results[n] = CaseResult(n, outcome, message.strip())
+    return results
+
+
+def _env(extra: dict[str, str] | None) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+    env.update(extra or {})
+    return env

@@ -1,0 +1,47 @@
+"""The companion end-to-end suite's ArduPilot variants (tests/e2e, marker `ardupilot`),
+unchanged, against a patched ArduCopter SITL flown on the JSON backend. Skipped visibly
+unless BIMPPI_ARDUPILOT_SITL names the binary and the e2e suite is in this checkout."""
+
+from __future__ import annotations
+
+import pytest
+from ardupilot_harness import REPO, ArduPilotSitl, CaseResult, collect, run_suite, skip_reason
+
+SUITE = "tests/e2e"
+SELECT = ["-m", "ardupilot"]
+
+
+def _skip() -> str | None:
+    if not (REPO / SUITE).is_dir():
+        return "tests/e2e is not in this checkout"
+    return skip_reason()
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "e2e_test" not in metafunc.fixturenames:
+        return
+    reason = _skip()
+    if reason:
+        metafunc.parametrize("e2e_test", [pytest.param("-", marks=pytest.mark.skip(
+            reason=reason))])
+        return
+    names = collect(SUITE, {"BIMPPI_AUTOPILOT_URL": "udpin:127.0.0.1:9"}, SELECT)
+    metafunc.parametrize("e2e_test", names)
+
+
+@pytest.fixture(scope="module")
+def e2e_results(ardupilot_sitl: ArduPilotSitl) -> dict[str, CaseResult]:
+    return run_suite(SUITE, ardupilot_sitl.url, ardupilot_sitl.workdir,
+                     {"BIMPPI_E2E_SPEEDUP": f"{ardupilot_sitl.speedup:g}"}, SELECT)
+
+
+@pytest.mark.ardupilot
+def test_e2e_on_ardupilot(e2e_test: str, e2e_results: dict[str, CaseResult],
+                          ardupilot_sitl: ArduPilotSitl) -> None:
+    r = e2e_results.get(e2e_test)
+    if r is None:
+        pytest.fail(f"{e2e_test} did not run (see {ardupilot_sitl.workdir})")
+    if r.outcome == "skipped":
+        pytest.skip(r.message)
+    if r.outcome != "passed":
+        pytest.fail(f"{r.outcome} on ArduCopter SITL:\n{r.message[-3000:]}", pytrace=False)
