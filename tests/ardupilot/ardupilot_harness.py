@@ -18,6 +18,12 @@ Environment:
     BIMPPI_ARDUPILOT_SPEEDUP    ArduPilot --speedup (default 1)
     BIMPPI_ARDUPILOT_INSTANCE   ArduPilot -I (default 7: its fixed ports are 5760 + 10 I ...)
     BIMPPI_ARDUPILOT_BOOT_TIMEOUT  wall seconds to wait for a usable autopilot (default 180)
+    BIMPPI_ARDUPILOT_EXTRA_PARAMS  more parameter files, comma-separated, loaded last
+
+The harness is also the pilot's transmitter: SITL's RC input (UDP 5501 + 10 x instance)
+gets sticks centred, throttle low and the mode switch (RC5, FLTMODE_CH) in position 1
+(FLTMODE1 = STABILIZE). SITL's built-in RC otherwise holds RC5 at 1800, i.e. position 6
+(REVERSE on this frame), and ArduPilot would boot in REVERSE.
 
 Parameters: the defaults above, then firmware_patch/params/bimppi.parm from this
 repository, then tests/ardupilot/sitl-overrides.parm (SITL-only relaxations).
@@ -29,6 +35,7 @@ import os
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -46,6 +53,11 @@ ENV_DEFAULTS = "BIMPPI_ARDUPILOT_DEFAULTS"
 ENV_SPEEDUP = "BIMPPI_ARDUPILOT_SPEEDUP"
 ENV_INSTANCE = "BIMPPI_ARDUPILOT_INSTANCE"
 ENV_BOOT_TIMEOUT = "BIMPPI_ARDUPILOT_BOOT_TIMEOUT"
+ENV_EXTRA_PARAMS = "BIMPPI_ARDUPILOT_EXTRA_PARAMS"
+
+RCIN_BASE_PORT = 5501  # ArduPilot SITL's RC input, + 10 x instance
+# 8 channels, us; 0 leaves a channel at SITL's default
+PILOT_RC = (1500, 1500, 1000, 1500, 1000, 0, 0, 0)
 
 # EKF_STATUS_REPORT flags the harness waits for before handing the autopilot over
 EKF_ATTITUDE = 1
@@ -67,14 +79,15 @@ def skip_reason() -> str | None:
     if not FRAME_PARAMS.is_file():
         return ("firmware_patch/params/bimppi.parm is missing from this checkout: the "
                 "frame parameters of the patched firmware are needed")
-    for d in _defaults():
-        if not d.is_file():
-            return f"{ENV_DEFAULTS}: {d} is not a file"
+    for env in (ENV_DEFAULTS, ENV_EXTRA_PARAMS):
+        for d in _files(env):
+            if not d.is_file():
+                return f"{env}: {d} is not a file"
     return None
 
 
-def _defaults() -> list[Path]:
-    raw = os.environ.get(ENV_DEFAULTS, "")
+def _files(env: str) -> list[Path]:
+    raw = os.environ.get(env, "")
     return [Path(p).resolve() for p in raw.split(",") if p.strip()]
 
 
@@ -112,7 +125,7 @@ class ArduPilotSitl:
         default_factory=lambda: float(os.environ.get(ENV_BOOT_TIMEOUT, "180")))
     seed: int = 0
     scenario: str | None = None  # backend start pose (a sitl scenario name or file)
-    extra_params: list[Path] = field(default_factory=list)
+    extra_params: list[Path] = field(default_factory=lambda: _files(ENV_EXTRA_PARAMS))
     json_port: int = field(default_factory=free_udp_port)
     mav_port: int = field(default_factory=free_udp_port)
     gcs_port: int = field(default_factory=free_udp_port)
@@ -141,7 +154,7 @@ class ArduPilotSitl:
         return self.workdir / "truth.csv"
 
     def param_files(self) -> list[Path]:
-        return [*_defaults(), FRAME_PARAMS, SITL_OVERRIDES, *self.extra_params]
+        return [*_files(ENV_DEFAULTS), FRAME_PARAMS, SITL_OVERRIDES, *self.extra_params]
 
     def command(self, binary: Path) -> list[str]:
         return [str(binary), "--model", "JSON", "--speedup", f"{self.speedup:g}",
@@ -203,14 +216,22 @@ class ArduPilotSitl:
             if proc is not None and proc.poll() is not None:
                 raise HarnessError(f"{what} exited ({proc.returncode}):\n{_tail(log)}")
 
+    def send_pilot_rc(self) -> None:
+        """One packet to SITL's RC input: the values stay until the next packet."""
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(struct.pack(f"<{len(PILOT_RC)}H", *PILOT_RC),
+                     ("127.0.0.1", RCIN_BASE_PORT + 10 * self.instance))
+
     def wait_ready(self) -> None:
-        """HEARTBEAT from compid 1, then the EKF's attitude and height solution."""
+        """HEARTBEAT from compid 1, the EKF's attitude and height solution, and STABILIZE
+        from the pilot's mode switch."""
         os.environ.setdefault("MAVLINK20", "1")
         from pymavlink import mavutil
 
         deadline = time.monotonic() + self.boot_timeout_s
         conn = mavutil.mavlink_connection(self.url, source_system=1, source_component=191)
         try:
+            self.send_pilot_rc()
             hb = None
             while hb is None:
                 self._check_deadline(deadline, "a HEARTBEAT")
@@ -232,6 +253,15 @@ class ArduPilotSitl:
                     break
             conn.mav.command_long_send(sysid, 1, 511, 0, MSG_EKF_STATUS_REPORT, 0, 0, 0, 0,
                                        0, 0)
+            last_rc = 0.0
+            while True:
+                self._check_deadline(deadline, "STABILIZE from the RC mode switch")
+                if time.monotonic() - last_rc > 1.0:
+                    last_rc = time.monotonic()
+                    self.send_pilot_rc()
+                m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+                if m is not None and m.get_srcComponent() == 1 and m.custom_mode == 0:
+                    break
         finally:
             conn.close()
 
