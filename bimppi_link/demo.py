@@ -81,9 +81,9 @@ duration_s: 100000
 start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}
 steps:
   - {at: 1.0, arm: true, note: arm in REVERSE}
-  - {after: 0.5, rc: {throttle: 1540}, note: climb inverted}
+  - {after: 2.5, rc: {throttle: 1540}, note: "climb inverted (motors run 2 s after arming)"}
   - {after: 0.8, rc: {throttle: 1490}, note: coast up}
-  - {at: 3.1, rc: {throttle: 1620}, ramp_s: 0.1, note: "nearly there: push > m g"}
+  - {at: 5.1, rc: {throttle: 1620}, ramp_s: 0.1, note: "nearly there: push > m g"}
   - {when_mode: STABILIZE, rc: {throttle: 1000}, note: "back in N on top: throttle down"}
 """
     tail = ("  - {when_mode: STABILIZE, rc: {throttle: 1000}, note: \"back in N: throttle "
@@ -635,6 +635,20 @@ def _frames_from_stats(log_dir: Path) -> int | None:
     return total if found else None
 
 
+def _wait_for_contact(truth: Path, contact: str, timeout: float) -> bool:
+    """Until the SITL truth log's newest row shows `contact` (the operator's eyes)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        with contextlib.suppress(OSError, ValueError, KeyError, IndexError):
+            lines = truth.read_text(encoding="utf-8").splitlines()
+            header = lines[0].split(",")
+            row = lines[-2].split(",")  # the last line may still be being written
+            if len(row) == len(header) and row[header.index("contact")] == contact:
+                return True
+        time.sleep(0.1)
+    return False
+
+
 def _drive(s: Session, opts: DemoOptions, kind: PlanKind, say: Callable[[str], None]) -> str:
     """The ground station's part; returns '' on success or what went wrong."""
     gcs = s.gcs
@@ -646,6 +660,10 @@ def _drive(s: Session, opts: DemoOptions, kind: PlanKind, say: Callable[[str], N
         say("pilot: REVERSE flight from the floor to the pipe's underside")
         if not gcs.wait(lambda x: x.ap_armed, s.wall(5)):
             return "the pilot did not arm"
+        # The operator asks for I once they see the gear on the pipe: the companion infers
+        # contact from the attitude only, which a vehicle hovering below the pipe also passes.
+        if not _wait_for_contact(s.truth, "pipe", s.wall(20)):
+            return "the pilot did not reach the pipe's underside"
     else:
         ok, why = s.arm()
         if not ok:

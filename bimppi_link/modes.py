@@ -46,6 +46,7 @@ from .plans import (
 )
 from .plant import wrap_pi
 from .protocol import (
+    ARMING_DELAY_S,
     ENTRY_FRAMES,
     ENTRY_WINDOW_MS,
     MAV_RESULT_ACCEPTED,
@@ -109,6 +110,7 @@ class Telemetry:
     phi_dot: float = math.nan  # rad/s
     fresh: bool = False  # the latest sample is recent and finite
     armed: bool = False
+    armed_since: float | None = None  # s, autopilot time the node saw it armed (None: not)
     mode: int | None = None  # autopilot HEARTBEAT custom_mode, None until heard
     rc_throttle: float | None = None  # RC3 us, None until RC_CHANNELS heard
     echo_state: int | None = None  # ACTUATOR_CONTROL_TARGET echo group_mlx
@@ -161,6 +163,8 @@ def _deg(rad: float) -> float:
     return math.degrees(rad)
 
 
+ARMING_DELAY_MARGIN_S = 0.2  # on top of the autopilot's arming delay before asking for I
+
 # The "reset" event's torque for "hold the vehicle at its current angle" (see ModeManager).
 RESET_TO_HOLD_ANGLE = "hold-angle"
 
@@ -186,6 +190,7 @@ class ModeManager:
         self.target = Regime.N  # where EXIT/RAMP_OUT is heading; where ENTER came from
         self._mode_sent_t: float | None = None
         self._mode_first_t = 0.0
+        self._motors_start_t = 0.0  # autopilot time from which the motors run (ENTER)
         self._frames: deque[float] = deque(maxlen=ENTRY_FRAMES)
         self._static_since: float | None = None
         self._last_t: float | None = None
@@ -218,6 +223,7 @@ class ModeManager:
         # Contract entry rule: ask for INSPECT right after the ENTRY_FRAMES-th frame that fits
         # the window (with a margin for the link's jitter).
         if self.state is State.ENTER and self._mode_sent_t is None \
+                and t >= self._motors_start_t \
                 and len(self._frames) >= ENTRY_FRAMES \
                 and t - self._frames[0] < ENTRY_WINDOW_MS / 1000.0 * 0.8:
             self._mode_sent_t = t
@@ -349,7 +355,13 @@ class ModeManager:
         self.reference = Reference.hold(tel.phi, tel.t)
         self._frames.clear()
         self._mode_sent_t = None
-        self._mode_first_t = tel.t
+        # ArduCopter keeps the outputs at 1500 for ARMING_DELAY_S after arming, INSPECT's
+        # too: ask for it only once the motors run, or the push ramp would happen on motors
+        # that are not turning yet and arrive as a jump.
+        # (armed_since None: armed before the node could see it, long enough ago.)
+        self._motors_start_t = tel.t if tel.armed_since is None else \
+            max(tel.t, tel.armed_since + ARMING_DELAY_S + ARMING_DELAY_MARGIN_S)
+        self._mode_first_t = self._motors_start_t
         self._text(MAV_SEVERITY_INFO, f"entering I from {source.name}: streaming")
         return ACCEPTED
 

@@ -180,6 +180,9 @@ ATTITUDE_RATE_HZ_RANGE = (50.0, 400.0)
 RC_CHANNELS_RATE_HZ_DEFAULT = 10.0
 SERVO_OUTPUT_RATE_HZ_DEFAULT = 10.0
 HEARTBEAT_PERIOD_S = 1.0
+# Stock ArduCopter keeps every motor at its stopped output (1500 with 3D ESCs) for this long
+# after arming (ARMING_DELAY_SEC); the SITL vehicle does the same.
+ARMING_DELAY_S = 2.0
 
 # RC channel assignment (ArduPilot defaults: RCMAP_ROLL=1, PITCH=2, THROTTLE=3, YAW=4; FLTMODE_CH=5)
 RC_CHANNEL_ROLL = 1

@@ -18,6 +18,7 @@ import math
 
 from bimppi_link.mixer import Mixer
 from bimppi_link.protocol import (
+    ARMING_DELAY_S,
     ENTRY_FRAMES,
     ENTRY_WINDOW_MS,
     MAV_RESULT_ACCEPTED,
@@ -65,6 +66,9 @@ def _stick(pwm: int) -> float:
     return max(-1.0, min(1.0, v))
 
 
+ARMING_DELAY_US = round(ARMING_DELAY_S * 1e6)
+
+
 class Autopilot:
     def __init__(self, res: Resolved) -> None:
         self.res = res
@@ -95,6 +99,7 @@ class Autopilot:
         self._override: list[int] | None = None
         self._override_us = 0
         self.outputs: tuple[int, int, int, int] = NEUTRAL4
+        self.armed_at_us = 0
         self.texts: list[tuple[int, str]] = []
         self.mode_changed = False
         self.land_complete = True
@@ -191,7 +196,6 @@ class Autopilot:
             self.text(MAV_SEVERITY_INFO, "INSP: active")
 
     def arm(self, arm: bool, t_us: int, force: bool = False) -> tuple[int, str | None]:
-        del t_us
         if arm:
             if self.armed:
                 return MAV_RESULT_ACCEPTED, None
@@ -205,6 +209,7 @@ class Autopilot:
                 self.text(MAV_SEVERITY_CRITICAL, reason)
                 return MAV_RESULT_FAILED, reason
             self.armed = True
+            self.armed_at_us = t_us
             self.land_complete = True
             self.att.reset()
             self.pos.reset()
@@ -254,7 +259,8 @@ class Autopilot:
         report = self.stream.rejection_report(t_us)
         if report is not None:
             self.text(MAV_SEVERITY_WARNING, report)
-        if not self.armed:
+        if not self.armed or t_us - self.armed_at_us < ARMING_DELAY_US:
+            # Disarmed, or inside ArduCopter's arming delay: motors at their stopped output.
             self.collective = 0.0
             self.land_complete = True
             self.outputs = NEUTRAL4

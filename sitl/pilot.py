@@ -43,6 +43,7 @@ from bimppi_link.protocol import (
 )
 from bimppi_link.schema import ConfigError, field, in_range, non_negative, one_of, positive
 
+from .autopilot import ARMING_DELAY_US
 from .physics import Contact
 from .sim import SimVehicle, StartState
 
@@ -187,7 +188,8 @@ class ScriptedPilot:
         if s.mode != "STABILIZE":
             ap._enter(int(CopterMode[s.mode]))
         if s.armed:
-            ap.arm(True, v.t_us, force=True)
+            # A scenario that starts armed starts after the arming delay, motors spinning.
+            ap.arm(True, v.t_us - ARMING_DELAY_US, force=True)
             v.spin_up()
         ap.drain_texts()
         self._marks = self._counts(v)

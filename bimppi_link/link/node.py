@@ -332,6 +332,10 @@ class Node:
         mode, armed = int(msg.custom_mode), bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
         if mode != tel.mode or armed != tel.armed:
             log.info("autopilot mode %s%s", mav.mode_name(mode), " armed" if armed else "")
+        if armed and not tel.armed:
+            tel.armed_since = tel.t  # the latest sample's autopilot time: close enough
+        elif not armed:
+            tel.armed_since = None
         tel.mode, tel.armed = mode, armed
         before = self.machine.state
         self.machine.autopilot(tel)

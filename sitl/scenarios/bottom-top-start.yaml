@@ -3,11 +3,11 @@
 # the pipe's underside, then holds the push with the RC collective (> m g).
 name: bottom-top-start
 description: take off inverted in REVERSE and reach the pipe's underside
-duration_s: 12
+duration_s: 14
 start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}
 steps:
   - {at: 1.0, arm: true, note: arm in REVERSE}
-  - {after: 0.5, rc: {throttle: 1540}, note: climb}
+  - {after: 2.5, rc: {throttle: 1540}, note: "climb (ArduCopter spins the motors 2 s after arming)"}
   - {after: 0.8, rc: {throttle: 1490}, note: coast up}
   - {when_contact: pipe, rc: {throttle: 1620}, note: "on the underside: push > m g"}
 # (the first touch may bounce once: the pilot raises the push a loop after seeing contact)

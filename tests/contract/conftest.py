@@ -67,6 +67,9 @@ def ap(autopilot_url: str) -> Iterator[Autopilot]:
         client.rc_throttle(0)
         client.interval(30, TELEMETRY_HZ)  # ATTITUDE
         client.interval(36, TELEMETRY_HZ)  # SERVO_OUTPUT_RAW (and the echo)
+        # RC_CHANNELS as the companion asks for it: the contract streams what is requested,
+        # and a real autopilot's defaults may stream nothing.
+        client.interval(65, 10)
         hb = client.last_heartbeat
         if armed(hb):
             client.arm(False, force=True)

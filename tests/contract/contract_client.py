@@ -22,6 +22,7 @@ from pymavlink import mavutil
 
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
+    ARMING_DELAY_S,
     AUTOPILOT_COMPID,
     COMPANION_COMPID,
     DEFAULT_SYSID,
@@ -31,6 +32,7 @@ from bimppi_link.protocol import (
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
     MAV_TYPE_ONBOARD_CONTROLLER,
 )
 
@@ -177,8 +179,14 @@ class Autopilot:
                                                   custom_mode], f"DO_SET_MODE {custom_mode}")
 
     def arm(self, arm: bool = True, force: bool = False) -> Any:
-        return self.command(MAV_CMD_COMPONENT_ARM_DISARM,
-                            [1.0 if arm else 0.0, FORCE if force else 0.0], "ARM_DISARM")
+        """Arm (or disarm); an accepted arming also waits out ArduCopter's arming delay, in
+        which every output stays at 1500 (docs/contract.md), so the caller sees the mode's
+        real outputs."""
+        ack = self.command(MAV_CMD_COMPONENT_ARM_DISARM,
+                           [1.0 if arm else 0.0, FORCE if force else 0.0], "ARM_DISARM")
+        if arm and ack.result == MAV_RESULT_ACCEPTED:
+            self.pump(sim_s=ARMING_DELAY_S + 0.2)
+        return ack
 
     def interval(self, msg_id: int, hz: float) -> Any:
         us = -1 if hz < 0 else (0 if hz == 0 else 1e6 / hz)

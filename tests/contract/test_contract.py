@@ -340,8 +340,18 @@ def test_garbage_does_not_stop_the_autopilot(ap: Autopilot) -> None:
     sock_write(b"\xfd\x09\x00\x00\x00\x01\xbe\x8b\x00\x00")  # truncated MAVLink 2 frame
     for _ in range(20):
         ap.frame([math.nan] * 8, target=(ap.sysid, AUTOPILOT_COMPID))
-    ap.conn.mav.command_long_send(ap.sysid, 1, 400, 0, math.nan, 0, 0, 0, 0, 0, 0)
-    ap.pump(lambda m, s: m.get_type() == "COMMAND_ACK", what="an ACK to the NaN command")
+    # A real autopilot reads a UDP link as a byte stream into a small buffer, so a command
+    # right behind 30 kB of garbage may be lost in it: resend, as a GCS would.
+    def is_ack(m, s) -> bool:
+        return m.get_type() == "COMMAND_ACK" and m.command == 400
+
+    for _ in range(5):
+        ap.conn.mav.command_long_send(ap.sysid, 1, 400, 0, math.nan, 0, 0, 0, 0, 0, 0)
+        seen = ap.pump(is_ack, sim_s=1.0, what="an ACK to the NaN command")
+        if any(is_ack(m, seen) for _, m in seen.messages):
+            break
+    else:
+        raise AssertionError("no COMMAND_ACK to the NaN command after 5 tries")
     ack = ap.set_mode(CopterMode.REVERSE)
     assert ack.result == MAV_RESULT_ACCEPTED
     hb = ap.wait_heartbeat(lambda m: m.custom_mode == CopterMode.REVERSE, "still alive")

@@ -48,6 +48,22 @@ def test_entry_from_n_streams_first_then_asks_then_ramps(params: Params) -> None
     assert d.tel.t - t0 >= params.ramp_s
 
 
+def test_inspect_is_asked_for_only_after_the_arming_delay(params: Params) -> None:
+    # Just armed: ArduCopter keeps the outputs at 1500 for 2 s, INSPECT's too. The node
+    # streams at once (entry rule) but asks for INSPECT only once the motors run.
+    from bimppi_link.protocol import ARMING_DELAY_S
+
+    d = Driver(params)
+    d.settle(0.6)
+    d.tel.armed_since = d.tel.t
+    assert d.m.request_regime(2, d.tel).accepted
+    d.step(int((ARMING_DELAY_S - 0.1) / d.dt))
+    assert d.m.streaming and d.modes_sent == []
+    d.step(int(0.5 / d.dt))
+    assert d.modes_sent == [INSPECT]
+    assert d.m.state is State.ENTER  # waiting for the autopilot, not timed out
+
+
 def test_push_ramp_has_no_jump(params: Params) -> None:
     d = Driver(params)
     d.settle(0.6)

@@ -9,6 +9,7 @@ from sitl_helpers import make_config
 
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
+    ARMING_DELAY_S,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_FAILED,
     PWM_RANGE,
@@ -42,6 +43,14 @@ def run(v: SimVehicle, seconds: float, frames: list[float] | None = None,
     return outs
 
 
+def arm(v: SimVehicle, force: bool = False) -> int:
+    """Arm and, when accepted, let ArduCopter's arming delay (motors at 1500) pass."""
+    result = v.autopilot.arm(True, v.t_us, force=force)[0]
+    if result == MAV_RESULT_ACCEPTED:
+        run(v, ARMING_DELAY_S)
+    return result
+
+
 def texts(v: SimVehicle) -> list[str]:
     return [t for _, t in v.autopilot.drain_texts()]
 
@@ -58,7 +67,7 @@ def test_disarmed_outputs_are_neutral_in_every_mode() -> None:
 def test_inspect_needs_the_stream_and_maps_controls_linearly() -> None:
     v = vehicle()
     ap = v.autopilot
-    assert ap.arm(True, v.t_us)[0] == MAV_RESULT_ACCEPTED
+    assert arm(v) == MAV_RESULT_ACCEPTED
     result, reason = ap.set_mode(int(CopterMode.INSPECT), v.t_us)
     assert result == MAV_RESULT_FAILED and "0/5" in reason
     assert ap.mode == CopterMode.STABILIZE
@@ -77,7 +86,7 @@ def test_inspect_needs_the_stream_and_maps_controls_linearly() -> None:
 def test_hold_uses_the_rc_collective_and_resumes() -> None:
     v = vehicle()
     ap = v.autopilot
-    ap.arm(True, v.t_us)
+    arm(v)
     run(v, 0.05, [-0.2] * 4)
     ap.set_mode(int(CopterMode.INSPECT), v.t_us)
     ap.set_rc({3: 1600})
@@ -96,7 +105,7 @@ def test_hold_uses_the_rc_collective_and_resumes() -> None:
 def test_hold_ends_on_pilot_mode_change_and_on_disarm() -> None:
     v = vehicle()
     ap = v.autopilot
-    ap.arm(True, v.t_us)
+    arm(v)
     run(v, 0.05, [-0.2] * 4)
     ap.set_mode(int(CopterMode.INSPECT), v.t_us)
     run(v, 0.3)
@@ -138,7 +147,7 @@ def test_normal_flight_outputs_stay_in_1500_2000() -> None:
     v = vehicle(StartState("floor", position=(0.0, -2.0, 0.0)))
     ap = v.autopilot
     ap.set_mode(int(CopterMode.GUIDED), v.t_us)
-    ap.arm(True, v.t_us)
+    arm(v)
     ap.set_guided_target((0.0, -2.0, 2.0))
     outs = run(v, 5.0)
     ap.set_guided_target((1.0, -1.0, 2.5))
@@ -154,7 +163,7 @@ def test_reverse_flight_holds_roll_180_with_outputs_in_1000_1500() -> None:
     v = vehicle(StartState("air", position=(0.0, -2.0, 2.0), inverted=True))
     ap = v.autopilot
     ap.set_mode(int(CopterMode.REVERSE), v.t_us)
-    ap.arm(True, v.t_us, force=True)
+    arm(v, force=True)
     v.spin_up()
     ap.set_rc({3: 1500})  # mid stick = hover throttle
     outs = run(v, 1.0)
@@ -170,7 +179,18 @@ def test_reverse_flight_holds_roll_180_with_outputs_in_1000_1500() -> None:
 
 def test_stabilize_throttle_down_is_ground_idle() -> None:
     v = vehicle()
-    ap = v.autopilot
-    ap.arm(True, v.t_us)
+    arm(v)
     assert set(run(v, 0.5)) == {(1500, 1500, 1500, 1500)}
     assert v.physics.contact == Contact.PIPE
+
+
+def test_outputs_stay_neutral_through_the_arming_delay() -> None:
+    # As stock ArduCopter (ARMING_DELAY_SEC): armed, throttle up, still 1500 for 2 s.
+    v = vehicle()
+    ap = v.autopilot
+    assert ap.arm(True, v.t_us)[0] == MAV_RESULT_ACCEPTED
+    ap.set_rc({3: 1700})
+    outs = run(v, ARMING_DELAY_S - 0.05)
+    assert set(outs) == {(1500, 1500, 1500, 1500)}
+    outs = run(v, 0.2)
+    assert outs[-1] != (1500, 1500, 1500, 1500)
