@@ -18,24 +18,10 @@ SUITE = "tests/contract"
 STRICT = os.environ.get("BIMPPI_ARDUPILOT_STRICT") == "1"
 WALL_TIMEOUT = os.environ.get("BIMPPI_CONTRACT_WALL_TIMEOUT", "60")
 
-# contract test name -> why it fails on the patched ArduCopter today
-ARMING_DELAY = ("ArduCopter keeps every motor at neutral for 2 s after arming (ARMING_DELAY_SEC"
-                ", ArduCopter/config.h and motors.cpp); the suite expects outputs at once: it "
-                "should wait 2.5 s of autopilot time after arming")
-KNOWN: dict[str, str] = {
-    "test_echo_reports_the_applied_frame": ARMING_DELAY + " (the echo reports the neutral "
-    "outputs of the arming delay as controls 0)",
-    "test_flight_mode_outputs_stay_in_their_range": ARMING_DELAY,
-    "test_hold_within_the_timeout_then_resume_after_five_fresh_frames":
-        "no RC_CHANNELS unless requested: bimppi.parm sets SRn_RC_CHAN/SRn_EXTRA1, which do "
-        "not exist at the pinned ArduPilot commit (renamed MAV<n+1>_RC_CHAN/_EXTRA1), so the "
-        "fallback stream rates are 0",
-    "test_garbage_does_not_stop_the_autopilot":
-        "intermittent: the one NaN command sent right after the 30 kB garbage burst can be "
-        "lost (ArduPilot reads a UDP link as a byte stream into a small ring buffer; recv() "
-        "discards the rest of a datagram that does not fit); ArduPilot stays up and answers "
-        "a resend: the suite should resend until the ACK",
-}
+# contract test name -> why it fails on the patched ArduCopter today. Empty: the four
+# differences first found (arming delay, stream-rate parameter names, RC_CHANNELS not
+# requested, a command lost behind a garbage burst) are fixed on both sides.
+KNOWN: dict[str, str] = {}
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:

@@ -11,7 +11,7 @@ import random
 import statistics
 
 import pytest
-from contract_client import Autopilot, armed
+from contract_client import Autopilot, ContractTimeoutError, armed
 
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
@@ -345,13 +345,14 @@ def test_garbage_does_not_stop_the_autopilot(ap: Autopilot) -> None:
     def is_ack(m, s) -> bool:
         return m.get_type() == "COMMAND_ACK" and m.command == 400
 
-    for _ in range(5):
+    for attempt in range(5):
         ap.conn.mav.command_long_send(ap.sysid, 1, 400, 0, math.nan, 0, 0, 0, 0, 0, 0)
-        seen = ap.pump(is_ack, sim_s=1.0, what="an ACK to the NaN command")
-        if any(is_ack(m, seen) for _, m in seen.messages):
+        try:
+            ap.pump(is_ack, sim_s=1.0, what="an ACK to the NaN command")
             break
-    else:
-        raise AssertionError("no COMMAND_ACK to the NaN command after 5 tries")
+        except ContractTimeoutError:  # lost in the buffer; a dead link fails after the 5th
+            if attempt == 4:
+                raise
     ack = ap.set_mode(CopterMode.REVERSE)
     assert ack.result == MAV_RESULT_ACCEPTED
     hb = ap.wait_heartbeat(lambda m: m.custom_mode == CopterMode.REVERSE, "still alive")
