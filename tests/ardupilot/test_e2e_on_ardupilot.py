@@ -32,7 +32,10 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
 @pytest.fixture(scope="module")
 def e2e_results(ardupilot_sitl: ArduPilotSitl) -> dict[str, CaseResult]:
     return run_suite(SUITE, ardupilot_sitl.url, ardupilot_sitl.workdir,
-                     {"BIMPPI_E2E_SPEEDUP": f"{ardupilot_sitl.speedup:g}"}, SELECT)
+                     {"BIMPPI_E2E_SPEEDUP": f"{ardupilot_sitl.speedup:g}",
+                      # the pilot's link (arming, RC collective) and the backend's true state
+                      "BIMPPI_AUTOPILOT_GCS_URL": ardupilot_sitl.gcs_url,
+                      "BIMPPI_AUTOPILOT_TRUTH_LOG": str(ardupilot_sitl.truth_log)}, SELECT)
 
 
 @pytest.mark.ardupilot
