@@ -8,7 +8,6 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from bimppi_link import schema
 from bimppi_link.schema import ConfigError
 
 DEFAULT_COMPANION = "udpin:127.0.0.1:14551"
@@ -52,7 +51,6 @@ def _fail(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from . import config as sim_config
     from . import pilot as pilot_mod
 
     if args.list_scenarios:
@@ -66,11 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.speedup > 0:
         return _fail(f"--speedup must be > 0, got {args.speedup}")
     try:
-        scenario = pilot_mod.load(args.scenario) if args.scenario else None
-        data = sim_config.resolve_file(args.config) if args.config else {}
-        if scenario is not None and scenario.sim:
-            data = schema.deep_merge(data, scenario.sim)
-        cfg = sim_config.from_mapping(data)
+        scenario, cfg = pilot_mod.load_run(args.scenario, args.config)
         from .sim import SimVehicle
 
         vehicle = SimVehicle(cfg, args.seed, scenario.start.state() if scenario else None)

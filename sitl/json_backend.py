@@ -364,10 +364,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """`bimppi sitl --json-backend`: --scenario gives only the start pose (and its sim
     overrides); --seed, --config, --truth-log, --duration (simulated s), --quiet apply."""
-    from bimppi_link import schema
     from bimppi_link.schema import ConfigError
 
-    from . import config as sim_config
     from . import pilot as pilot_mod
 
     def fail(msg: str) -> int:
@@ -379,11 +377,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.json_port < 65536:
         return fail(f"--json-port must be 1..65535, got {args.json_port}")
     try:
-        scenario = pilot_mod.load(args.scenario) if args.scenario else None
-        data = sim_config.resolve_file(args.config) if args.config else {}
-        if scenario is not None and scenario.sim:
-            data = schema.deep_merge(data, scenario.sim)
-        cfg = sim_config.from_mapping(data)
+        scenario, cfg = pilot_mod.load_run(args.scenario, args.config)
         world = JsonWorld(cfg, args.seed, scenario.start.state() if scenario else None)
     except ConfigError as exc:
         return fail(f"configuration error: {exc}")

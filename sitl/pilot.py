@@ -44,6 +44,7 @@ from bimppi_link.protocol import (
 from bimppi_link.schema import ConfigError, field, in_range, non_negative, one_of, positive
 
 from .autopilot import ARMING_DELAY_US
+from .config import SimConfig
 from .physics import Contact
 from .sim import SimVehicle, StartState
 
@@ -263,3 +264,16 @@ class ScriptedPilot:
                 self._ramps += [(ch, rc[ch - 1], val, t, t1) for ch, val in chans.items()]
             else:
                 ap.set_rc(chans)
+
+
+def load_run(scenario: str | Path | None, config: str | Path | None
+             ) -> tuple[Scenario | None, SimConfig]:
+    """The scenario (if any) and the sim config a run uses: the config file, then the
+    scenario's own `sim` overrides on top. Errors are ConfigError naming the key."""
+    from . import config as sim_config
+
+    loaded = load(scenario) if scenario else None
+    data = sim_config.resolve_file(config) if config else {}
+    if loaded is not None and loaded.sim:
+        data = schema.deep_merge(data, loaded.sim)
+    return loaded, sim_config.from_mapping(data)
