@@ -635,16 +635,32 @@ def _frames_from_stats(log_dir: Path) -> int | None:
     return total if found else None
 
 
+def last_contact(truth: Path) -> str | None:
+    """The newest complete row's contact in a SITL truth log (None if there is none yet).
+    The log is written in buffered chunks, so its last lines may be partial."""
+    try:
+        lines = truth.read_text(encoding="utf-8").splitlines()
+    except OSError:
+        return None
+    if len(lines) < 2:
+        return None
+    header = lines[0].split(",")
+    if "contact" not in header:
+        return None
+    column = header.index("contact")
+    for line in reversed(lines[1:]):
+        row = line.split(",")
+        if len(row) == len(header):
+            return row[column]
+    return None
+
+
 def _wait_for_contact(truth: Path, contact: str, timeout: float) -> bool:
     """Until the SITL truth log's newest row shows `contact` (the operator's eyes)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        with contextlib.suppress(OSError, ValueError, KeyError, IndexError):
-            lines = truth.read_text(encoding="utf-8").splitlines()
-            header = lines[0].split(",")
-            row = lines[-2].split(",")  # the last line may still be being written
-            if len(row) == len(header) and row[header.index("contact")] == contact:
-                return True
+        if last_contact(truth) == contact:
+            return True
         time.sleep(0.1)
     return False
 
