@@ -246,12 +246,16 @@ class JsonTruthLog:
         self._w.writerow(TRUTH_COLUMNS)
         self.period_us = max(1, round(1e6 / rate_hz))
         self._next_us = 0
+        self._next_flush_us = 0
 
     def maybe_write(self, world: JsonWorld) -> None:
         p = world.physics
         if p.t_us < self._next_us:
             return
         self._next_us = p.t_us + self.period_us
+        if p.t_us >= self._next_flush_us:  # readers follow the run; a crash loses <= 1 s
+            self._next_flush_us = p.t_us + 1_000_000
+            self._fh.flush()
         roll, pitch, yaw = ardupilot_euler(p.q)
         o = world.last_pwm
         self._w.writerow((f"{p.t_us / 1e6:.6f}", world.last_count, p.contact.name.lower(),

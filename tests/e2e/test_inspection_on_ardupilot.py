@@ -150,14 +150,22 @@ def test_top_to_bottom_then_reverse_flight_to_the_floor_on_ardupilot(session_fac
         result, why = s.request_regime(Regime.R, timeout=s.wall(15))
         assert result == MAV_RESULT_ACCEPTED, why
         assert s.wait_regime(Regime.R, s.wall(15)), s.node.tail()
-        pilot.throttle = 1450  # REVERSE: less push, the vehicle leaves the pipe inverted
+        # REVERSE: less push and the vehicle leaves the pipe inverted. ArduCopter's REVERSE
+        # still holds it against the pipe at 1450 (its stick-to-thrust differs from the SITL
+        # vehicle's stabilize): the pilot goes lower.
+        pilot.throttle = 1300
         end = time.monotonic() + s.wall(20)
         while TRUTH and last_contact(Path(TRUTH)) == "pipe" and time.monotonic() < end:
             time.sleep(0.1)
-        pilot.throttle = 1485  # coast down inverted
-        while TRUTH and last_contact(Path(TRUTH)) != "floor" and time.monotonic() < end:
+        left_pipe = last_contact(Path(TRUTH)) if TRUTH else None
+        # then keeps that stick: a slow descent on the top landing gear
+        seen = []
+        while TRUTH and time.monotonic() < end:
+            seen.append(last_contact(Path(TRUTH)))
+            if seen[-1] == "floor":
+                break
             time.sleep(0.1)
-        on_floor = TRUTH is not None and last_contact(Path(TRUTH)) == "floor"
+        on_floor = bool(seen) and seen[-1] == "floor"
         pilot.throttle = 1000
         time.sleep(1.0)
         # Landed inverted on the floor, ArduCopter's land detector does not see a landing in
@@ -166,4 +174,5 @@ def test_top_to_bottom_then_reverse_flight_to_the_floor_on_ardupilot(session_fac
     finally:
         pilot.close()
     assert m["max_abs_error_deg"] <= MAX_ERROR_DEG
-    assert on_floor, "did not land on the floor in REVERSE"
+    assert on_floor, (f"did not land on the floor in REVERSE (after the pipe: {left_pipe}; "
+                      f"last seen {seen[-5:]})")
