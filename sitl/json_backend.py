@@ -53,7 +53,7 @@ from bimppi_link.protocol import PWM_NEUTRAL
 
 from .config import Resolved, SimConfig
 from .physics import Contact, Physics, ardupilot_euler
-from .sim import StartState
+from .sim import StartState, place_start
 
 MAGIC_16 = 18458
 MAGIC_32 = 29569
@@ -125,14 +125,7 @@ class JsonWorld:
 
     def _reset(self) -> None:
         self.physics = p = Physics(self.res, self.seed)
-        s = self.start
-        yaw_flu = -math.radians(s.yaw_deg)
-        if s.where == "pipe":
-            p.place_on_pipe(math.radians(s.phi_deg), yaw_flu, s.position[0])
-        elif s.where == "floor":
-            p.place_on_floor(s.position[0], s.position[1], yaw_flu, s.inverted)
-        else:
-            p.place_in_air(s.position, math.pi if s.inverted else 0.0, 0.0, yaw_flu)
+        place_start(p, self.start)
         self.n_outputs = max(p._output_of_motor) + 1
         self._esc_armed = [False] * self.n_outputs
         self._deadband = self.res.sim.motors.deadband_us

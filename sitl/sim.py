@@ -27,6 +27,17 @@ class StartState:
     inverted: bool = False  # floor: resting on the top landing gear
 
 
+def place_start(p: Physics, start: StartState) -> None:
+    """Put the physics at a start state: on the pipe, on the floor, or in the air."""
+    yaw_flu = -math.radians(start.yaw_deg)
+    if start.where == "pipe":
+        p.place_on_pipe(math.radians(start.phi_deg), yaw_flu, start.position[0])
+    elif start.where == "floor":
+        p.place_on_floor(start.position[0], start.position[1], yaw_flu, start.inverted)
+    else:
+        p.place_in_air(start.position, math.pi if start.inverted else 0.0, 0.0, yaw_flu)
+
+
 class SimVehicle:
     def __init__(self, sim: SimConfig, seed: int = 0, start: StartState | None = None) -> None:
         self.res = Resolved.of(sim)
@@ -43,13 +54,7 @@ class SimVehicle:
 
     def place(self, start: StartState) -> None:
         p = self.physics
-        yaw_flu = -math.radians(start.yaw_deg)
-        if start.where == "pipe":
-            p.place_on_pipe(math.radians(start.phi_deg), yaw_flu, start.position[0])
-        elif start.where == "floor":
-            p.place_on_floor(start.position[0], start.position[1], yaw_flu, start.inverted)
-        else:
-            p.place_in_air(start.position, math.pi if start.inverted else 0.0, 0.0, yaw_flu)
+        place_start(p, start)
         self.estimator._buf.clear()
         self.estimator.record(p)
 
