@@ -71,9 +71,11 @@ def stack(tmp: Path, signing_key: Path | None = None) -> Iterator[Stack]:
         [sys.executable, "-m", "sitl", "--companion", f"udpin:127.0.0.1:{pc}", "--gcs",
          f"udpin:127.0.0.1:{ps}", "--scenario", "pipe-top", "--duration", "600"],
         cwd=tmp, env=_env(), stdout=sitl_log, stderr=subprocess.STDOUT)]
+    # The tuned controller, as an operator flies it: with the paper's weights a plan aborted
+    # on the side of the pipe (45-60 deg) may not be held against gravity.
     link_cmd = [sys.executable, "-m", "bimppi_link", "link", "--autopilot",
                 f"udpout:127.0.0.1:{pc}", "--gcs", f"udpin:127.0.0.1:{pg}", "--log-dir",
-                str(logs)]
+                str(logs), "--vehicle-config", "tuned"]
     if signing_key is not None:
         link_cmd += ["--signing-key", str(signing_key)]
     procs.append(subprocess.Popen(link_cmd, cwd=tmp, env=_env(), stdout=link_log,
