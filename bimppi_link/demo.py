@@ -418,14 +418,12 @@ def truth_summary(path: Path) -> dict[str, Any]:
 
 def write_plots(cols: dict[str, list[Any]], out: Path, title: str) -> list[Path] | str:
     """The paper's Figs. 10-11 from the companion log; a message if matplotlib is absent."""
-    try:
-        import matplotlib
+    from .sim.plots import PlotUnavailableError, require_matplotlib, save_figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return ("plots skipped: matplotlib is not installed "
-                "(pip install 'bimppi-link[plot]')")
+    try:
+        plt = require_matplotlib()
+    except PlotUnavailableError as exc:
+        return f"plots skipped: {exc}"
     rows = [i for i, s in enumerate(cols["state"]) if s.startswith("I")]
     if not rows:
         return "plots skipped: no inspection samples in the log"
@@ -444,11 +442,8 @@ def write_plots(cols: dict[str, list[Any]], out: Path, title: str) -> list[Path]
     a2.set_xlabel("time (s)")
     for a in (a1, a2):
         a.grid(True)
-    p = out / "roll_tracking.png"
     fig.tight_layout()
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out / "roll_tracking.png"))
     fig, ax = plt.subplots(figsize=(8, 4))
     for k in range(1, 5):
         ax.plot(t, [cols[f"pwm{k}"][i] for i in rows], label=f"output {k}")
@@ -456,11 +451,8 @@ def write_plots(cols: dict[str, list[Any]], out: Path, title: str) -> list[Path]
     ax.set_xlabel("time (s)")
     ax.legend()
     ax.grid(True)
-    p = out / "pwm.png"
     fig.tight_layout()
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out / "pwm.png"))
     return paths
 
 

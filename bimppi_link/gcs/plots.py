@@ -11,23 +11,12 @@ from typing import Any
 
 import numpy as np
 
+# One matplotlib loader and one refusal for the whole project (re-exported for callers).
+from ..sim.plots import PlotUnavailableError, save_figure
+from ..sim.plots import require_matplotlib as _pyplot
 from .report import PWM_COLUMNS, Samples, error_rad, inspect_mask, is_inspect_state, state_spans
 
-
-class PlotUnavailableError(RuntimeError):
-    pass
-
-
-def _pyplot() -> Any:
-    try:
-        import matplotlib
-    except ModuleNotFoundError:
-        raise PlotUnavailableError(
-            "matplotlib is not installed (pip install 'bimppi-link[plot]')") from None
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+__all__ = ["PlotUnavailableError", "fig10", "fig11", "write_figures"]
 
 
 _SHADE = {"N": "#f4cccc", "R": "#fce5cd"}  # not inspecting: the paper's red background
@@ -92,9 +81,7 @@ def fig10(samples: Samples, path: Path, dpi: int = 150) -> Path:
     ax2.grid(True, alpha=0.3)
     ax2.legend(loc="lower right", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi)
 
 
 def fig11(samples: Samples, path: Path, motor_outputs: tuple[int, ...] | None = None,
@@ -127,9 +114,7 @@ def fig11(samples: Samples, path: Path, motor_outputs: tuple[int, ...] | None = 
     axes[-1].set_xlabel("time (s)")
     fig.supylabel("PWM (µs)")
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi)
 
 
 def write_figures(samples: Samples, out_dir: Path,

@@ -19,15 +19,17 @@ class PlotUnavailableError(RuntimeError):
     pass
 
 
-def require_matplotlib():
+def require_matplotlib():  # returns matplotlib.pyplot, headless
+    """pyplot on the file-writing Agg backend; PlotUnavailableError when the `plot` extra is
+    missing. The one place the project loads matplotlib for figures."""
     try:
         import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
     except ImportError:
         raise PlotUnavailableError("plots need matplotlib: pip install 'bimppi-link[plot]'") \
             from None
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -51,7 +53,7 @@ def plot_regulation(runs: dict[str, SimResult], path: str | Path, title: str = "
     axes[0].legend(loc="upper right")
     fig.suptitle(title or "Regulation from x(0) = [0.3, 0] with disturbance")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_tracking(runs: dict[str, SimResult], path: str | Path, title: str = "",
@@ -91,13 +93,14 @@ def plot_tracking(runs: dict[str, SimResult], path: str | Path, title: str = "",
     axes[0].legend(loc="upper left")
     fig.suptitle(title or "Full-perimeter tracking, reference a t")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-def _save(fig, path: str | Path) -> Path:
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Write `fig` (creating the folder) and free it."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=120)
+    fig.savefig(p, dpi=dpi)
     import matplotlib.pyplot as plt
 
     plt.close(fig)

@@ -346,6 +346,23 @@ def run_suite(suite: str, url: str, out_dir: Path, env: dict[str, str] | None = 
     return results
 
 
+def report_case(name: str, results: dict[str, CaseResult], workdir: Path,
+                known: str | None = None) -> None:
+    """Turn one recorded result of a re-run suite into this test's outcome: pass, skip,
+    fail, or xfail when `known` names an accepted difference."""
+    import pytest
+
+    r = results.get(name)
+    if r is None:
+        pytest.fail(f"{name} did not run (see {workdir})")
+    if r.outcome == "skipped":
+        pytest.skip(r.message)
+    if r.outcome != "passed":
+        if known:
+            pytest.xfail(f"known: {known}")
+        pytest.fail(f"{r.outcome} on ArduCopter SITL:\n{r.message[-3000:]}", pytrace=False)
+
+
 def _env(extra: dict[str, str] | None) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])

@@ -12,7 +12,14 @@ from __future__ import annotations
 import os
 
 import pytest
-from ardupilot_harness import ArduPilotSitl, CaseResult, collect, run_suite, skip_reason
+from ardupilot_harness import (
+    ArduPilotSitl,
+    CaseResult,
+    collect,
+    report_case,
+    run_suite,
+    skip_reason,
+)
 
 SUITE = "tests/contract"
 STRICT = os.environ.get("BIMPPI_ARDUPILOT_STRICT") == "1"
@@ -46,14 +53,6 @@ def contract_results(ardupilot_sitl: ArduPilotSitl) -> dict[str, CaseResult]:
 @pytest.mark.ardupilot
 def test_contract_on_ardupilot(contract_test: str, contract_results: dict[str, CaseResult],
                                ardupilot_sitl: ArduPilotSitl) -> None:
-    r = contract_results.get(contract_test)
-    if r is None:
-        pytest.fail(f"{contract_test} did not run (see {ardupilot_sitl.workdir})")
-    if r.outcome == "skipped":
-        pytest.skip(r.message)
-    if r.outcome != "passed":
-        known = KNOWN.get(contract_test.split("[", 1)[0]) or KNOWN.get(contract_test)
-        text = f"{r.outcome} on ArduCopter SITL:\n{r.message[-3000:]}"
-        if known and not STRICT:
-            pytest.xfail(f"known: {known}")
-        pytest.fail(text, pytrace=False)
+    known = KNOWN.get(contract_test.split("[", 1)[0]) or KNOWN.get(contract_test)
+    report_case(contract_test, contract_results, ardupilot_sitl.workdir,
+                None if STRICT else known)

@@ -5,7 +5,15 @@ unless BIMPPI_ARDUPILOT_SITL names the binary and the e2e suite is in this check
 from __future__ import annotations
 
 import pytest
-from ardupilot_harness import REPO, ArduPilotSitl, CaseResult, collect, run_suite, skip_reason
+from ardupilot_harness import (
+    REPO,
+    ArduPilotSitl,
+    CaseResult,
+    collect,
+    report_case,
+    run_suite,
+    skip_reason,
+)
 
 SUITE = "tests/e2e"
 SELECT = ["-m", "ardupilot"]
@@ -41,10 +49,4 @@ def e2e_results(ardupilot_sitl: ArduPilotSitl) -> dict[str, CaseResult]:
 @pytest.mark.ardupilot
 def test_e2e_on_ardupilot(e2e_test: str, e2e_results: dict[str, CaseResult],
                           ardupilot_sitl: ArduPilotSitl) -> None:
-    r = e2e_results.get(e2e_test)
-    if r is None:
-        pytest.fail(f"{e2e_test} did not run (see {ardupilot_sitl.workdir})")
-    if r.outcome == "skipped":
-        pytest.skip(r.message)
-    if r.outcome != "passed":
-        pytest.fail(f"{r.outcome} on ArduCopter SITL:\n{r.message[-3000:]}", pytrace=False)
+    report_case(e2e_test, e2e_results, ardupilot_sitl.workdir)
