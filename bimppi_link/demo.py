@@ -47,7 +47,7 @@ from .protocol import (
 
 PLAN_KINDS = {name: kind for kind, name in PLAN_NAMES.items()}
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent  # holds bimppi_link/ (and sitl/)
-DEFAULT_SPEEDUP = 3.0  # SITL speedup: 33 ms of host stall before a HOLD
+DEFAULT_SPEEDUP = 2.0  # SITL speedup: 50 ms of host stall before a HOLD
 
 
 def free_udp_port() -> int:

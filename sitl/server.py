@@ -10,6 +10,7 @@ undecodable datagrams, bad CRCs, unknown ids and non-finite numbers are counted,
 from __future__ import annotations
 
 import errno
+import gc
 import math
 import select
 import socket
@@ -428,6 +429,8 @@ class Server:
             self.stop = True
 
     def run(self) -> int:
+        gc.collect()
+        gc.freeze()  # long-lived objects out of the collector's scans: no loop stalls
         tick_us = self.v.tick_us
         rate = self.speedup * 1e6  # simulated us per wall second
         # At most this much simulated time is caught up in one burst after a host stall; the

@@ -12,6 +12,7 @@ dropped, never allowed to stop the stream.
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import logging
 import math
@@ -184,6 +185,11 @@ class Node:
 
     def run(self, duration: float | None = None) -> None:
         end = None if duration is None else time.monotonic() + duration
+        # Everything loaded so far (numpy, scipy, pymavlink, the config) lives for the whole
+        # run: take it out of the collector's scans, or a full collection can stall the loop
+        # for tens of ms, longer than the autopilot's INSP_TMO_MS allows.
+        gc.collect()
+        gc.freeze()
         log.info("companion up: autopilot %s%s, controller %s, attitude %.0f Hz",
                  self.settings.link.autopilot_url,
                  f", GCS {self.settings.link.gcs_url}" if self.gcs else "",

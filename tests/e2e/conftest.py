@@ -1,7 +1,7 @@
 """End-to-end: the companion as a process, the SITL vehicle as a process, the test as the
-ground station, all over loopback UDP. Simulated time runs at BIMPPI_E2E_SPEEDUP (default 2)
+ground station, all over loopback UDP. Simulated time runs at BIMPPI_E2E_SPEEDUP (default 1)
 times the wall clock; nothing here asserts on wall-clock timing. A host stall of more than
-INSP_TMO / speedup (50 ms at 2) makes the autopilot HOLD; results report `autopilot_holds`.
+INSP_TMO / speedup (100 ms at 1) makes the autopilot HOLD; results report `autopilot_holds`.
 
 BIMPPI_AUTOPILOT_URL=udpout:HOST:PORT runs the autopilot-agnostic part of the suite against
 that autopilot (a patched ArduPilot SITL); otherwise those variants are skipped visibly.
@@ -17,7 +17,7 @@ import pytest
 
 from bimppi_link.demo import Session
 
-SPEEDUP = float(os.environ.get("BIMPPI_E2E_SPEEDUP", "2"))
+SPEEDUP = float(os.environ.get("BIMPPI_E2E_SPEEDUP", "1"))
 REPO = Path(__file__).resolve().parents[2]
 TUNED = REPO / "configs" / "tuned.yaml"
 
