@@ -57,7 +57,8 @@ def _refusal_paths(s: Session, can_arm: bool) -> None:
     result, _ = gcs.command("node", MAV_CMD_PLAN_START, 0, 6, 1)
     assert result in (MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_DENIED)
     assert gcs.wait(lambda x: x.node_regime == 2, 5)
-    time.sleep(s.wall(1.5) - 5)  # past the ramp
+    # Past the arming delay and the ramp: wait for the companion to say so, not a fixed time.
+    assert gcs.wait_text("node", "contact push reached", s.wall(10)), s.node.tail()
     # No scripted pilot: the throttle stick is down, HOLD would drop the vehicle.
     _refused(gcs, "collective", MAV_CMD_PLAN_START, 0, 6, 1)
     _refused(gcs, "rate", MAV_CMD_PLAN_START, 0, 50, 1)
