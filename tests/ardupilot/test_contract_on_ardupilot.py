@@ -25,22 +25,11 @@ SUITE = "tests/contract"
 STRICT = os.environ.get("BIMPPI_ARDUPILOT_STRICT") == "1"
 WALL_TIMEOUT = os.environ.get("BIMPPI_CONTRACT_WALL_TIMEOUT", "60")
 
-# contract test name -> why it fails on the patched ArduCopter today. The four differences
-# first found (arming delay, stream-rate parameter names, RC_CHANNELS not requested, a
-# command lost behind a garbage burst) are fixed on both sides. Open since the arming
-# checks are on (2026-12-16, v4 binary; README "The real autopilot"):
-_AFTER_THE_SUITE = ("with ARMING_CHECK 1 it fails when run after the contract tests before "
-                    "it and passes on a fresh boot: the echo reports zero applied controls, "
-                    "then HOLD throws the vehicle off the pipe and the compass check refuses "
-                    "every later arm; with ARMING_CHECK 0 all 37 pass on the same binary; "
-                    "cause not found yet")
-KNOWN: dict[str, str] = {
-    "test_inspect_writes_round_1500_plus_500_c": _AFTER_THE_SUITE,
-    "test_echo_reports_the_applied_frame": _AFTER_THE_SUITE,
-    "test_hold_within_the_timeout_then_resume_after_five_fresh_frames": _AFTER_THE_SUITE,
-    "test_hold_ends_on_mode_change": _AFTER_THE_SUITE,
-    "test_flight_mode_outputs_stay_in_their_range[0-1500-2000]": _AFTER_THE_SUITE,
-}
+# contract test name -> why it fails on the patched ArduCopter today. None is open: the
+# differences found so far (arming delay, stream-rate parameter names, RC_CHANNELS not
+# requested, a command lost behind a garbage burst, and a rounding test whose uneven frame
+# rolled the vehicle off the pipe so that every later arming check failed) are fixed.
+KNOWN: dict[str, str] = {}
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:

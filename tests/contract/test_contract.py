@@ -214,14 +214,19 @@ def test_drop_reports_are_at_most_once_a_second(ap: Autopilot) -> None:
 
 # --- INSPECT output, HOLD and resume ------------------------------------------------------
 def test_inspect_writes_round_1500_plus_500_c(ap: Autopilot) -> None:
+    # Two frames that press the vehicle onto the pipe with no roll, pitch or yaw torque to
+    # speak of, so the test leaves a physical vehicle where it was (an uneven frame rolled
+    # the one on ArduPilot's JSON backend off the pipe, and every later arming check failed).
+    # The first tells rounding from truncation (x.45 -> x, x.55 -> x+1), the second is the
+    # end of the range.
     ap.arm()
-    controls = [-1.0, -0.4999, 0.123, 0.0]
-    enter_inspect(ap, controls)
-    expected = tuple(pwm_from_control(c) for c in controls)
-    assert expected == (1000, 1250, 1562, 1500)
-    seen = ap.pump(lambda m, s: m.get_type() == "SERVO_OUTPUT_RAW" and servos(m) == expected,
-                   stream=controls, what=f"SERVO_OUTPUT_RAW {expected}")
-    assert seen
+    for controls, expected in (([-0.4999, -0.5009, -0.4991, -0.5011], (1250, 1250, 1250, 1249)),
+                               ([-1.0] * 4, (1000,) * 4)):
+        assert tuple(pwm_from_control(c) for c in controls) == expected
+        enter_inspect(ap, controls)
+        seen = ap.pump(lambda m, s, e=expected: m.get_type() == "SERVO_OUTPUT_RAW"
+                       and servos(m) == e, stream=controls, what=f"SERVO_OUTPUT_RAW {expected}")
+        assert seen
 
 
 def test_echo_reports_the_applied_frame(ap: Autopilot) -> None:
