@@ -42,6 +42,7 @@ from bimppi_link.link.mav import mavlink
 from bimppi_link.link.node import Node
 from bimppi_link.protocol import (
     AUTOPILOT_COMPID,
+    AUTOPILOT_CONTRACT_VERSION,
     COMPANION_COMPID,
     GCS_COMPID,
     MAV_CMD_DO_SET_MODE,
@@ -359,9 +360,13 @@ class Companion:
         if self.n % 400 == 0:  # INSPECT (51), armed + custom mode (129)
             self._put(self.node.ap, frame(0, _payload(0, self.gen.rng, [51, 2, 3, 129, 4, 3]),
                                           (SYSID, 1)))
-        if self.n % 40 == 0:  # RC_CHANNELS at 10 Hz: collective up (the node waits for it)
+        if self.n % 40 == 0:  # RC_CHANNELS at 10 Hz: collective up
             self._put(self.node.ap, frame(65, _payload(65, self.gen.rng, [
                 self.boot_ms, 1500, 1500, 1650, 1500, *([1000] * 14), 8, 255]), (SYSID, 1)))
+        if self.n % 40 == 20:  # its echo at 10 Hz: in HOLD, pushing (the node waits for it)
+            self._put(self.node.ap, frame(140, _payload(140, self.gen.rng, [
+                0, *([-0.6] * 4), 0.0, 0.0, -1.0, float(AUTOPILOT_CONTRACT_VERSION), 2]),
+                (SYSID, 1)))
         self.boot_ms += 3
         roll = 0.05 * math.sin(self.boot_ms / 1000.0)
         self._put(self.node.ap, frame(30, _payload(30, self.gen.rng, [

@@ -2,8 +2,9 @@
 it; docs/sitl.md describes the format).
 
 The pilot owns the sticks and the R flights to and from the floor; the demo (the ground
-station) arms and commands the companion. The stick in I is the RC collective that HOLD
-pushes with: hold_pwm(HOLD_COLLECTIVE_PWM) = 1175 us on every motor, about 1.9 m g.
+station) arms and commands the companion. The stick in I is the RC collective the
+companion's plan guard checks (a pilot taking over in REVERSE flies on it):
+hold_pwm(HOLD_COLLECTIVE_PWM) = 1175 us on every motor, about 1.9 m g.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ def scenario(plan: str) -> dict[str, Any]:
                   "throttle": RC_PWM_MIN},
         "steps": [
             _step({"when_mode": CopterMode.INSPECT.name},
-                  "companion has INSPECT: RC collective up for HOLD",
+                  "companion has INSPECT: RC collective up for the plan guard",
                   rc={"throttle": HOLD_COLLECTIVE_PWM}, ramp_s=0.5),
             *tail,
         ],

@@ -321,9 +321,13 @@ class InspectionLoop:
                 self.delay_estimator.echo(time_usec, float(controls[4]),
                                           self.last_boot_ms / 1000.0)
         before, tel.echo_state = tel.echo_state, state
+        if state == EchoState.HOLD:
+            tel.hold_outputs = tuple(controls[:4])  # what HOLD pushes with: resume from it
         if state != before and EchoState.HOLD in (state, before):
             self.machine.autopilot_hold(state == EchoState.HOLD, tel)
             self._collect(events)
+        if state != EchoState.HOLD:
+            tel.hold_outputs = None
         return events
 
     def _check_echo(self, time_usec: int, applied: Sequence[float],

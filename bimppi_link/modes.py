@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, NamedTuple
@@ -79,6 +79,7 @@ from .protocol import (
     CopterMode,
     Regime,
     hold_pwm,
+    pwm_from_control,
     regime_of_mode,
 )
 from .supervisor import Action, Escalation
@@ -123,7 +124,9 @@ class Params:
     settle_timeout_s: float  # after the reference reached the end, wait this for the vehicle
     hold_gap_s: float  # the autopilot's INSP_TMO: a gap this long means it went to HOLD
     normal_mode: int  # stock mode to hand back to when leaving I toward N
-    hold_push: Callable[[float], float]  # RC3 us -> push (N) the autopilot's HOLD applies
+    stick_push: Callable[[float], float]  # RC3 us -> push (N) of the stick's collective
+    # the autopilot's outputs (controls, one per motor) -> their push toward the pipe (N)
+    outputs_push: Callable[[Sequence[float]], float]
     # The vehicle's envelope (envelope.py): every plan is checked against it before it
     # starts. None: no check (tests of the machine alone).
     envelope: EnvelopeModel | None = None
@@ -141,6 +144,8 @@ class Telemetry:
     armed_since: float | None = None  # s, autopilot time the node saw it armed (None: not)
     mode: int | None = None  # autopilot HEARTBEAT custom_mode, None until heard
     rc_throttle: float | None = None  # RC3 us, None until RC_CHANNELS heard
+    # the outputs (controls) of the autopilot's latest HOLD echo; None when not in HOLD
+    hold_outputs: Sequence[float] | None = None
     echo_state: int | None = None  # ACTUATOR_CONTROL_TARGET echo group_mlx
     peer_contract: int | None = None  # the autopilot's contract version (echo), None: unheard
     # s, autopilot time of the sample whose frame the loop last sent (None: none yet): the
@@ -251,7 +256,7 @@ class ModeManager:
         self._autopilot_holding = False
         self.paused = False  # the running plan is frozen by the supervisor
         self.stop_reason = ""  # why the stream was stopped (STOPPED)
-        self._waiting_rc_said = False
+        self._waiting_echo_said = False
         self._entry_refusal = ""  # the autopilot's last reason for refusing INSPECT
         self._escalation: Escalation | None = None  # the one being applied (supervise)
         self._refused: tuple[int, str] = (0, "")  # (mode, why): the autopilot's last refusal
@@ -277,11 +282,15 @@ class ModeManager:
         return self.p.weight_n * max(0.0, -math.cos(phi)) if math.isfinite(phi) \
             else self.p.weight_n
 
-    def _resume_push(self, tel: Telemetry, cap: float) -> float:
-        """Where a resumed push ramp starts: the autopilot's HOLD collective (bumpless),
-        never below what holds the vehicle where it is, never above `cap`."""
-        hold = self.p.hold_push(tel.rc_throttle) if tel.rc_throttle is not None \
-            else self.p.contact_push_n
+    def _resume_push(self, tel: Telemetry, cap: float, last_push: float | None) -> float:
+        """Where a resumed push ramp starts: the push the autopilot's HOLD applies, so the
+        resume is bumpless. Its HOLD echo says it exactly; without one, the contract's rule
+        (v3): the last frame's push (`last_push`, None after a companion restart: the
+        contact push). Never below what holds the vehicle where it is, never above `cap`."""
+        if tel.hold_outputs is not None:
+            hold = self.p.outputs_push(tel.hold_outputs)
+        else:
+            hold = self.p.contact_push_n if last_push is None else last_push
         return min(max(hold, self.weight_holding_push(tel.phi)), cap)
 
     def push(self, t: float) -> float:
@@ -315,7 +324,7 @@ class ModeManager:
     # --- guards -----------------------------------------------------------------------------
     def _handover_push(self, regime: Regime, tel: Telemetry) -> float:
         if regime is Regime.R and tel.rc_throttle is not None:
-            return min(self.p.hold_push(tel.rc_throttle), self.p.contact_push_n)
+            return min(self.p.stick_push(tel.rc_throttle), self.p.contact_push_n)
         return 0.0
 
     def _static_for(self, tel: Telemetry) -> float:
@@ -351,7 +360,7 @@ class ModeManager:
     def _guard_collective(self, tel: Telemetry) -> Decision | None:
         if tel.rc_throttle is None:
             return deny(Guard.COLLECTIVE, "no RC_CHANNELS from the autopilot yet")
-        push = self.p.hold_push(tel.rc_throttle)
+        push = self.p.stick_push(tel.rc_throttle)
         if not push >= self.p.weight_n:
             return deny(Guard.COLLECTIVE, f"RC collective pushes {push:.1f} N < m g "
                                        f"{self.p.weight_n:.1f} N: a stream loss would drop "
@@ -747,7 +756,7 @@ class ModeManager:
         if state not in STREAMING_STATES:
             return
         # A gap in our own stream longer than the autopilot's timeout: it has been in HOLD,
-        # applying the RC collective with no differential. Resume from there, bumplessly.
+        # holding the angle with the last frame's push. Resume from there, bumplessly.
         if gap_frame is not None and gap_frame >= self.p.hold_gap_s and state is not State.ENTER:
             self._autopilot_holding = False
             self._resume_after_hold(tel)
@@ -830,9 +839,10 @@ class ModeManager:
 
     def _resume_after_hold(self, tel: Telemetry) -> None:
         t = tel.t
-        # HOLD applied the RC collective; restart from it (never below what holds the
-        # vehicle where it is: with RC3 unknown, from the contact push).
-        hold = self._resume_push(tel, self.p.max_push_n)
+        # HOLD pushed with the last frame's collective (at least INSP_PUSH): restart from
+        # what it applied, never below what holds the vehicle where it is.
+        last = None if self._last_frame_t is None else self.ramp.value(self._last_frame_t)
+        hold = self._resume_push(tel, self.p.max_push_n, last)
         self._last_frame_t = None
         # During HOLD gravity may have rolled the vehicle a long way (toward the bottom), and
         # the torque the controller had before is the gravity compensation of another angle,
@@ -860,20 +870,20 @@ class ModeManager:
         if tel.mode != CopterMode.INSPECT or not tel.armed:
             self._adopt = None
             return
-        if tel.rc_throttle is None:
-            # The autopilot holds with the RC collective; a ramp that starts from a guess
-            # could start below the weight at the bottom. Wait for RC_CHANNELS.
-            if not self._waiting_rc_said:
-                self._waiting_rc_said = True
-                self._text(MAV_SEVERITY_NOTICE, "autopilot in INSPECT: waiting for "
-                                                "RC_CHANNELS before resuming")
+        if tel.echo_state is None:
+            # The autopilot's HOLD echo says what push it holds with; a ramp that starts
+            # from a guess would be a step in the push. Wait for an echo.
+            if not self._waiting_echo_said:
+                self._waiting_echo_said = True
+                self._text(MAV_SEVERITY_NOTICE, "autopilot in INSPECT: waiting for its "
+                                                "echo before resuming")
             return
         self._adopt = None
-        self._waiting_rc_said = False
+        self._waiting_echo_said = False
         t = tel.t
         # A companion restart has no torque to continue from: never above the contact push.
-        self.ramp = Ramp(self._resume_push(tel, self.p.contact_push_n), self.p.contact_push_n,
-                         t, self.p.ramp_s)
+        self.ramp = Ramp(self._resume_push(tel, self.p.contact_push_n, None),
+                         self.p.contact_push_n, t, self.p.ramp_s)
         self.events.append(ResetController(StartTorque.HOLD_ANGLE))  # adopted anywhere on the pipe
         self.paused = False
         if plan is not None:
@@ -922,12 +932,22 @@ TRANSITIONS: dict[tuple[State, Input], Handler] = {
 }
 
 
-def hold_push_function(curve: Any, motors: int = 4) -> Callable[[float], float]:
-    """RC3 -> the push (N, toward the pipe) of the autopilot's HOLD: every motor at
-    hold_pwm(RC3), so the push is -motors * force_for_pwm(hold_pwm(RC3))."""
+def stick_push_function(curve: Any, motors: int = 4) -> Callable[[float], float]:
+    """RC3 -> the push (N, toward the pipe) of the stick's collective as the contract maps
+    it: every motor at hold_pwm(RC3), so -motors * force_for_pwm(hold_pwm(RC3))."""
 
     def push(rc_throttle: float) -> float:
         return -motors * curve.force_for_pwm(hold_pwm(rc_throttle))
+
+    return push
+
+
+def outputs_push_function(curve: Any) -> Callable[[Sequence[float]], float]:
+    """The autopilot's outputs (controls in [-1, 1], one per motor, as its echo reports
+    them) -> their push toward the pipe (N): minus the sum of the motors' thrusts."""
+
+    def push(controls: Sequence[float]) -> float:
+        return -sum(curve.force_for_pwm(pwm_from_control(c)) for c in controls)
 
     return push
 
@@ -952,6 +972,7 @@ def params_from(cfg: Any, companion: Any, max_push_n: float, curve: Any) -> Para
         settle_timeout_s=g.settle_timeout_s,
         hold_gap_s=companion.autopilot.inspect_timeout_ms / 1000.0,
         normal_mode=companion.autopilot.normal_mode,
-        hold_push=hold_push_function(curve),
+        stick_push=stick_push_function(curve),
+        outputs_push=outputs_push_function(curve),
         envelope=EnvelopeModel.from_config(cfg),
     )

@@ -296,8 +296,9 @@ GOTO_SHORTEST = 0
 
 
 # --- RC collective in INSPECT -----------------------------------------------------------------
-# The contract says HOLD applies "the RC collective thrust, pushing toward the pipe" but not
-# how the stick maps to it. Our choice, shared by firmware, SITL and companion: the raw
+# Up to contract v2 HOLD applied "the RC collective thrust, pushing toward the pipe"; from v3
+# HOLD reads no stick, and this map is what the companion's collective guards assume the
+# stick pushes with (docs/contract.md). Our choice, shared by firmware, SITL and companion: the raw
 # throttle PWM (RC3 as RC_CHANNELS reports it, no calibration, no deadzone) gives the stick
 # fraction t = (RC3 - 1000) / 1000 clamped to [0, 1], and every motor gets the control value
 # -t, i.e. round(1500 - 500 t) (reverse side = toward the pipe with the gear on it).

@@ -73,6 +73,11 @@ class Vehicle:
     def idle_echo(self) -> None:
         self.loop.echo(0, [0.0] * 7 + [float(AUTOPILOT_CONTRACT_VERSION)], EchoState.NOT_INSPECTING)
 
+    def hold_echo(self, push_control: float = -0.6) -> None:
+        """The autopilot in HOLD, every motor at `push_control` (toward the pipe)."""
+        self.loop.echo(0, [push_control] * 4 + [0.0] * 3 + [float(AUTOPILOT_CONTRACT_VERSION)],
+                       EchoState.HOLD)
+
     def request_i(self) -> None:
         """Armed in STABILIZE, static on top: the ground station's I is accepted."""
         self.heartbeat(STAB)
@@ -180,6 +185,7 @@ def _resumed(saved: ResumeState, sysid: int = 7) -> Vehicle:
     v = Vehicle(loop, roll=0.3, boot_ms=50_000)
     loop.rc_channels(1900)
     v.heartbeat(INSPECT)
+    v.hold_echo()  # the autopilot holds while the companion is away
     return v
 
 

@@ -16,6 +16,7 @@ from bimppi_link.protocol import (
     MAV_RESULT_DENIED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     CopterMode,
+    EchoState,
     Regime,
 )
 from bimppi_link.supervisor import Action, Escalation, Fault
@@ -113,7 +114,7 @@ def test_top_bottom_leaves_in_r_with_the_rc_collective(params: Params) -> None:
     d.settle(params.ramp_s + 0.1)
     assert d.modes_sent == [REVERSE]
     # Hand-over at the RC collective, never above the contact push.
-    assert d.m.push(d.tel.t) == pytest.approx(min(params.hold_push(d.tel.rc_throttle),
+    assert d.m.push(d.tel.t) == pytest.approx(min(params.stick_push(d.tel.rc_throttle),
                                                   params.contact_push_n))
     d.autopilot_follows()
     assert d.m.state is State.R and d.m.regime is Regime.R
@@ -363,8 +364,28 @@ def test_resume_after_hold_is_bumpless(params: Params) -> None:
     assert d.m.state is State.PLAN
     assert d.m.reference.at(d.tel.t)[0] == pytest.approx(0.4, abs=0.01)  # from where it is
     assert d.m.reference.end == end
-    hold = params.hold_push(d.tel.rc_throttle)
-    assert d.m.push(d.tel.t) == pytest.approx(hold, rel=0.05)
+    # HOLD (contract v3) pushed with the last frame's push, not with the stick: the ramp
+    # starts there (before, it started from the RC collective, 32.8 N against 13.3 N).
+    assert d.m.push(d.tel.t) == pytest.approx(params.contact_push_n)
+    assert params.stick_push(d.tel.rc_throttle) > 2 * params.contact_push_n
+
+
+def test_resume_starts_from_the_push_the_hold_echo_reports(params: Params) -> None:
+    d = Driver(params)
+    d.enter_i()
+    d.m.request_plan(0, 6, 1, d.tel)
+    d.settle(1.0)
+    hold_outputs = (-0.8,) * 4  # the autopilot holds harder than our last frame (INSP_PUSH)
+    d.tel.echo_state, d.tel.hold_outputs = EchoState.HOLD, hold_outputs
+    d.m.autopilot_hold(True, d.tel)
+    d.step(stream=False)
+    d.m.autopilot_hold(False, d.tel)
+    d.drain()
+    start = d.m.push(d.tel.t)
+    assert start == pytest.approx(params.outputs_push(hold_outputs))
+    assert start > params.contact_push_n
+    d.settle(params.ramp_s + 0.1)
+    assert d.m.push(d.tel.t) == pytest.approx(params.contact_push_n)
 
 
 def test_adopt_after_node_restart(params: Params) -> None:
@@ -493,13 +514,15 @@ def test_abort_escalation_ends_the_plan(params: Params) -> None:
 
 def test_restart_never_pushes_below_the_weight(params: Params) -> None:
     # The finding: restarted at 181 deg before RC_CHANNELS arrived, the first frames pushed
-    # 0, 0.29, 0.51 ... N and the vehicle left the pipe.
-    d = Driver(params, telemetry(mode=INSPECT, phi=deg(181.0), rc_throttle=None))
+    # 0, 0.29, 0.51 ... N and the vehicle left the pipe. HOLD's push is in its echo now.
+    d = Driver(params, telemetry(mode=INSPECT, phi=deg(181.0), rc_throttle=RC_LOW,
+                                 echo_state=None))
     d.m.adopt(None)
     d.step(5)
-    assert d.m.state is State.N and not d.m.streaming  # waits: the collective is unknown
-    assert any("waiting for RC_CHANNELS" in t for t in d.texts)
-    d.tel.rc_throttle = RC_LOW  # a stick that holds nothing ...
+    assert d.m.state is State.N and not d.m.streaming  # waits: HOLD's push is unknown
+    assert any("waiting for its echo" in t for t in d.texts)
+    # an echo of outputs that hold nothing (a stick at the bottom, were it v2) ...
+    d.tel.echo_state, d.tel.hold_outputs = EchoState.HOLD, (-0.05,) * 4
     d.step()
     assert d.m.streaming
     # ... still the push starts at the weight at the bottom, and only rises.
@@ -651,7 +674,7 @@ def test_a_hold_reported_by_the_autopilot_is_resumed_from_bumplessly(params: Par
     d.drain()
     assert d.resets == [StartTorque.HOLD_ANGLE] and d.m.state is State.PLAN
     assert d.m.reference.at(d.tel.t)[0] == pytest.approx(0.3) and d.m.reference.end == end
-    assert d.m.push(d.tel.t) == pytest.approx(params.hold_push(d.tel.rc_throttle), rel=0.05)
+    assert d.m.push(d.tel.t) == pytest.approx(params.contact_push_n)  # the last frame's push
     d.m.autopilot_hold(False, d.tel)  # a second "resumed": nothing more to do
     d.drain()
     assert d.resets == [StartTorque.HOLD_ANGLE]
