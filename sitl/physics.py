@@ -40,6 +40,8 @@ class Contact(IntEnum):
 
 
 _PIPE, _FLOOR = Contact.PIPE, Contact.FLOOR  # bound once: the step compares every time
+# N: every motor below this counts as stopped (a lag decays toward zero, never to it)
+MOTORS_STOPPED_N = 1e-3
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,7 +292,14 @@ class Physics:
             f[i] += a * (command - f[i])
 
     def _disturbance(self) -> float:
+        """The paper's d(t) while any motor gives thrust. It stands for what flying adds
+        (thrust noise, airflow); a parked vehicle with its motors stopped feels none, or
+        the paper's steady part (S_h) would creep it off a pipe that friction holds it on.
+        The random stream is drawn either way, so a run stays the same draw by draw."""
         d = self.dist_amp * (self._rng.random() - 0.5) + self.dist_shift
+        f0, f1, f2, f3 = self.forces
+        if max(abs(f0), abs(f1), abs(f2), abs(f3)) <= MOTORS_STOPPED_N:
+            d = 0.0
         self.last_disturbance = d
         return d
 

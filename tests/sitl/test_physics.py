@@ -198,6 +198,23 @@ def test_static_friction_holds_a_small_lean_on_top() -> None:
     assert phys.contact == Contact.PIPE and phys.phi == math.radians(2)
 
 
+def test_a_parked_vehicle_feels_no_disturbance_and_stays_where_friction_holds_it() -> None:
+    # The finding: disarmed 2.2 deg off the top (inside the friction cone, 3.8 deg here),
+    # the paper's steady disturbance crept the vehicle to 2.9 deg in 30 s and then off the
+    # pipe, so the next arming found it on the floor.
+    phys = make_physics(pipe={"friction_coefficient": 0.1},
+                        disturbance={"amplitude_rad_s2": 1.0, "shift_rad_s2": 0.5})
+    phys.place_on_pipe(math.radians(3))
+    for _ in range(60_000):  # 60 s
+        phys.step((1500, 1500, 1500, 1500))
+    assert phys.contact == Contact.PIPE and phys.phi == math.radians(3)
+    assert phys.last_disturbance == 0.0
+    # with the motors running it is there again, as in the paper
+    for _ in range(200):
+        phys.step(equal_push(phys, 2.0))
+    assert phys.last_disturbance != 0.0
+
+
 def test_inverted_drop_lands_on_the_top_landing_gear() -> None:
     phys = make_physics()
     phys.place_in_air((0.0, -2.0, 0.4), roll=math.pi)
