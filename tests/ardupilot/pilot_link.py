@@ -36,6 +36,10 @@ MSG_EXTENDED_SYS_STATE = 245
 FORCE_DISARM = 21196
 
 STABILIZE, REVERSE, INSPECT = 0, 50, 51
+# ArduPilot's SYSID_MYGCS default: only this system's heartbeats keep its GCS failsafe away
+GCS_SYSID = 255
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
 
 
 @dataclass
@@ -58,6 +62,13 @@ class PilotLink:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
+        # the ground station ArduPilot's GCS failsafe watches: heartbeats as GCS_SYSID,
+        # sent from the reader thread while `gcs_heartbeats` is on
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+        self._gcs = mavlink2.MAVLink(self.conn, srcSystem=GCS_SYSID, srcComponent=190)
+        self._gcs_on = threading.Event()
+        self._gcs_sent = 0.0
 
     def start(self, timeout: float = 30.0) -> PilotLink:
         hb = self.conn.wait_heartbeat(timeout=timeout)
@@ -74,8 +85,18 @@ class PilotLink:
             self._thread.join(2)
         self.conn.close()
 
+    def gcs_heartbeats(self, on: bool) -> None:
+        """Heartbeats as ArduPilot's ground station (1 Hz) on, or off: a lost GCS."""
+        if on:
+            self._gcs_on.set()
+        else:
+            self._gcs_on.clear()
+
     def _run(self) -> None:
         while not self._stop.is_set():
+            if self._gcs_on.is_set() and time.monotonic() - self._gcs_sent >= 1.0:
+                self._gcs_sent = time.monotonic()
+                self._gcs.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
             m = self.conn.recv_match(blocking=True, timeout=0.2)
             if m is None:
                 continue
