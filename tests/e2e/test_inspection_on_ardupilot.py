@@ -56,16 +56,21 @@ class Pilot:
                                                     65535, 65535, 65535, 65535, 65535)
             self._stop.wait(0.2)
 
-    def arm(self, arm: bool = True, force: bool = False) -> None:
-        for _ in range(10):
+    def arm(self, arm: bool = True, force: bool = False, patience_s: float = 20.0) -> None:
+        """Ask until accepted, a second between refusals: a disarm right after a landing
+        is refused until the land detector has confirmed it (about a second)."""
+        end = time.monotonic() + patience_s
+        while time.monotonic() < end:
             self.conn.mav.command_long_send(1, 1, MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                             1 if arm else 0, 21196 if force else 0, 0, 0, 0,
                                             0, 0)
             m = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
-            if m is not None and m.command == MAV_CMD_COMPONENT_ARM_DISARM \
-                    and m.result == MAV_RESULT_ACCEPTED:
-                return
-        raise AssertionError(f"ArduCopter did not {'arm' if arm else 'disarm'}")
+            if m is not None and m.command == MAV_CMD_COMPONENT_ARM_DISARM:
+                if m.result == MAV_RESULT_ACCEPTED:
+                    return
+                time.sleep(1.0)
+        raise AssertionError(f"ArduCopter did not {'arm' if arm else 'disarm'} within "
+                             f"{patience_s:g} s")
 
     def close(self) -> None:
         self._stop.set()
@@ -169,11 +174,18 @@ def test_top_to_bottom_then_reverse_flight_to_the_floor_on_ardupilot(session_fac
         on_floor = bool(seen) and seen[-1] == "floor"
         pilot.throttle = 1000
         time.sleep(1.0)
-        # Landed inverted on the floor, ArduCopter's land detector does not see a landing in
-        # REVERSE and refuses a normal disarm: the pilot uses the kill (forced disarm).
-        pilot.arm(False, force=True)
+        # Landed inverted on the floor: the patched land detector measures REVERSE's lean
+        # from inverted, so a normal disarm (retried while it confirms the landing) is
+        # accepted, as after any landing. Only if it is not, the kill, to leave it safe.
+        try:
+            pilot.arm(False)
+            disarmed_normally = True
+        except AssertionError:
+            disarmed_normally = False
+            pilot.arm(False, force=True)
     finally:
         pilot.close()
     assert m["max_abs_error_deg"] <= MAX_ERROR_DEG
+    assert disarmed_normally, "ArduCopter refused a normal disarm after the inverted landing"
     assert on_floor, (f"did not land on the floor in REVERSE (after the pipe: {left_pipe}; "
                       f"last seen {seen[-5:]})")
