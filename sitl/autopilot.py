@@ -12,6 +12,12 @@ Mode behaviour (contract "Operating modes"):
   loss, the collective is the last frame's push toward the pipe (at least INSP_PUSH), the
   mixer in R (forces -fmax..0), as the firmware's stock mixer with reversed thrust.
 Disarmed, every output is 1500.
+
+Failsafes (radio, GCS loss, battery; when the last two fire: sitl/failsafes.py) respond as
+ArduCopter's events.cpp with patch 0005: landed (or in the arming delay) disarms, except in
+INSPECT, where "landed" means pressed onto the pipe; REVERSE and INSPECT then continue;
+the stock modes take the configured action, LAND for every return or brake action (the
+SITL has no RTL, SmartRTL or BRAKE: the firmware's own fallback when RTL cannot start).
 """
 
 from __future__ import annotations
@@ -54,6 +60,18 @@ from bimppi_link.vehicle import Allocation
 from .config import Resolved
 from .control import AttitudeController, PositionController, attitude_from_force
 from .estimator import Estimate
+from .failsafes import (
+    LAND_PRIORITY,
+    BatteryEvent,
+    BatteryMonitor,
+    FailsafeAction,
+    FailsafeOption,
+    FailsafeSettings,
+    GcsEvent,
+    GcsWatch,
+    battery_arming_failure,
+    gcs_action,
+)
 from .physics import quat_from_euler_flu
 from .stream import ActuatorStream
 
@@ -63,6 +81,12 @@ FORCE_DISARM_MAGIC = 21196
 LAND_DETECT_S = 1.0
 ATC_RAT_RLL_IMAX = 0.5  # ArduCopter default: the rate integrator's share of the roll command
 HOLD_ROLL_COMMAND = 0.5  # AP_MotorsMatrix X quad: a full roll command is +-0.5 per motor
+# FS_THR_ENABLE 3 as bimppi.parm sets it: the radio failsafe's action
+RADIO_FAILSAFE_ACTION = FailsafeAction.LAND
+# what the SITL does for them: LAND (an unknown action does nothing, as the firmware's switch)
+LANDING_ACTIONS = frozenset(FailsafeAction) - {FailsafeAction.NONE, FailsafeAction.TERMINATE}
+# Mode::is_autopilot(): the stock modes the pilot does not fly
+AUTOPILOT_MODES = (CopterMode.GUIDED, CopterMode.LAND)
 
 
 def mode_name(mode: int) -> str:
@@ -123,6 +147,10 @@ class Autopilot:
         self._override: list[int] | None = None
         self._override_us = 0
         self.rc_lost = False  # the receiver's link (radio failsafe), see set_rc_lost
+        # the GCS and battery failsafes' parameters (sitl/params.py applies them) and state
+        self.failsafe_settings = FailsafeSettings()
+        self.gcs_watch = GcsWatch()
+        self.battery = BatteryMonitor()
         self._rc_last_good = list(self.rc)
         self.outputs: tuple[int, int, int, int] = NEUTRAL4
         self.armed_at_us = 0
@@ -166,8 +194,8 @@ class Autopilot:
     def set_rc_lost(self, lost: bool) -> None:
         """The receiver's link lost or back: ArduCopter's radio failsafe as bimppi.parm
         (FS_THR_ENABLE 3) and patch 0005 set it. Sticks read as centred at the last good
-        collective; REVERSE and INSPECT continue, the stock modes LAND (or disarm when
-        landed)."""
+        collective; REVERSE and INSPECT continue, the stock modes LAND; landed (REVERSE
+        too) or in the arming delay it disarms (failsafe_radio_on_event)."""
         if lost == self.rc_lost:
             return
         if lost:
@@ -175,15 +203,134 @@ class Autopilot:
         self.rc_lost = lost
         if not lost:
             self.text(MAV_SEVERITY_INFO, "Radio Failsafe Cleared")
-        elif not self.armed:
-            return
-        elif self.mode in (CopterMode.REVERSE, CopterMode.INSPECT):
-            self.text(MAV_SEVERITY_WARNING, "Radio Failsafe - Continuing")
-        elif self.land_complete:
-            self._disarm("Radio Failsafe - Disarming")
-        else:
-            self.text(MAV_SEVERITY_WARNING, "Radio Failsafe")  # then the action, LAND
+        elif self.armed:
+            self._radio_failsafe()
+
+    def gcs_seen(self, t_us: int) -> None:
+        """Traffic from the ground station's system id (the server decides what counts)."""
+        self.gcs_watch.seen(t_us)
+
+    @property
+    def battery_voltage(self) -> float:
+        return self.failsafe_settings.sim_voltage
+
+    def prearm_failure(self) -> str | None:
+        """The autopilot's own arming checks beyond mode and throttle (None: passes)."""
+        return battery_arming_failure(self.battery_voltage, self.failsafe_settings)
+
+    # --- failsafe responses (events.cpp with patch 0005) --------------------------------
+    def _announce(self, kind: str, action: str | None = None) -> None:
+        """Copter::announce_failsafe."""
+        self.text(MAV_SEVERITY_WARNING,
+                  f"{kind} Failsafe" if action is None else f"{kind} Failsafe - {action}")
+
+    def _should_disarm_on_failsafe(self) -> bool:
+        if self.t_us - self.armed_at_us < ARMING_DELAY_US:
+            return True
+        if self.mode == CopterMode.INSPECT:
+            return False  # landed_is_not_grounded: pressed onto the pipe
+        return self.land_complete
+
+    def _keeps_control_in_failsafe(self) -> bool:
+        return self.mode in (CopterMode.REVERSE, CopterMode.INSPECT)
+
+    def _landing_on_battery(self) -> bool:
+        """A landing a battery failsafe asked for goes on (not a user option)."""
+        return self.mode == CopterMode.LAND and self.battery.has_failsafed and \
+            self.battery.highest_priority <= LAND_PRIORITY
+
+    def _failsafe_disarm(self, kind: str) -> None:
+        self._disarm(f"{kind} Failsafe - Disarming")
+
+    def _do_failsafe_action(self, action: int) -> None:
+        """Copter::do_failsafe_action; every return or brake action lands here."""
+        if action == FailsafeAction.TERMINATE:
+            self._disarm("Disarming motors")
+        elif action in LANDING_ACTIONS and self.mode != CopterMode.LAND:
             self._enter(int(CopterMode.LAND))
+
+    def _radio_failsafe(self) -> None:
+        """failsafe_radio_on_event."""
+        s = self.failsafe_settings
+        action: int = RADIO_FAILSAFE_ACTION
+        if self._should_disarm_on_failsafe():
+            self._failsafe_disarm("Radio")
+            return
+        if self._keeps_control_in_failsafe():
+            self._announce("Radio", "Continuing")
+            return
+        if self._landing_on_battery():
+            self._announce("Radio + Battery", "Continuing Landing")
+            action = FailsafeAction.LAND
+        elif self.mode == CopterMode.LAND and s.has(FailsafeOption.CONTINUE_IF_LANDING):
+            self._announce("Radio", "Continuing Landing")
+            action = FailsafeAction.LAND
+        elif self.mode == CopterMode.GUIDED and s.has(FailsafeOption.RC_CONTINUE_IF_GUIDED):
+            self._announce("Radio", "Continuing Guided Mode")
+            return
+        else:
+            self._announce("Radio")
+        self._do_failsafe_action(action)
+
+    def _gcs_failsafe(self) -> None:
+        """failsafe_gcs_on_event."""
+        s = self.failsafe_settings
+        self._override = None  # RC_Channels::clear_overrides
+        action = gcs_action(s.gcs_enable)
+        if not self.armed:
+            self._announce("GCS")
+            return
+        if self._should_disarm_on_failsafe():
+            self._failsafe_disarm("GCS")
+            return
+        if self._keeps_control_in_failsafe():
+            self._announce("GCS", "Continuing")
+            return
+        if self._landing_on_battery():
+            self._announce("GCS + Battery", "Continuing Landing")
+            action = FailsafeAction.LAND
+        elif self.mode == CopterMode.LAND and s.has(FailsafeOption.CONTINUE_IF_LANDING):
+            self._announce("GCS", "Continuing Landing")
+            action = FailsafeAction.LAND
+        elif s.has(FailsafeOption.GCS_CONTINUE_IF_PILOT_CONTROL) and \
+                self.mode not in AUTOPILOT_MODES:
+            self._announce("GCS", "Continuing Pilot Control")
+            return
+        else:
+            self._announce("GCS")
+        self._do_failsafe_action(action)
+
+    def _battery_failsafe(self, event: BatteryEvent) -> None:
+        """handle_battery_failsafe."""
+        action = event.action
+        if self._should_disarm_on_failsafe():
+            self._failsafe_disarm("Battery")
+            return
+        if self._keeps_control_in_failsafe() and action != FailsafeAction.NONE:
+            self._announce("Battery", "Continuing")
+            return
+        if self.mode == CopterMode.LAND and action != FailsafeAction.NONE and \
+                self.failsafe_settings.has(FailsafeOption.CONTINUE_IF_LANDING):
+            self._announce("Battery", "Continuing Landing")
+            action = FailsafeAction.LAND
+        else:
+            self._announce("Battery")
+        self._do_failsafe_action(action)
+
+    def _check_failsafes(self, t_us: int) -> None:
+        """The GCS check (armed or not) and, while armed, the battery's."""
+        s = self.failsafe_settings
+        gcs = self.gcs_watch.update(t_us, s)
+        if gcs == GcsEvent.LOST:
+            self._gcs_failsafe()
+        elif gcs == GcsEvent.CLEARED:
+            self.text(MAV_SEVERITY_WARNING, "GCS Failsafe Cleared")
+        if self.armed:
+            event = self.battery.check(t_us, self.battery_voltage, s)
+            if event is not None:
+                self.text(MAV_SEVERITY_WARNING, event.text)
+                if event.run:
+                    self._battery_failsafe(event)
 
     def channels(self) -> list[int]:
         if self.rc_lost:
@@ -313,6 +460,7 @@ class Autopilot:
         """One autopilot loop at time t_us with the EKF estimate `est`; returns SERVO1..4."""
         self.t_us = t_us
         self._last_est = est
+        self._check_failsafes(t_us)
         rc = self.channels()
         if self.mode == CopterMode.INSPECT:
             msg = self.stream.update(t_us)

@@ -18,8 +18,10 @@ effect, and the arming check refuses with "MOT_BIDIR changed, reboot required" u
 value is back (the SITL has no reboot).
 
 Live in the SITL: INSP_TMO_MS (the HOLD timeout), INSP_CMP_SYSID/COMPID (who may drive the
-motors), INSP_PUSH (HOLD's least push) and MOT_BIDIR (the arming check). The others are
-stored and reported only (the SITL has no failsafes, fixed outputs and its own rates).
+motors), INSP_PUSH (HOLD's least push), MOT_BIDIR (the arming check) and the GCS and battery
+failsafes' (FAILSAFE_PARAMS, with ArduCopter's defaults, SIM_BATT_VOLTAGE the simulated
+battery's voltage as in ArduPilot's SITL). The others are stored and reported only (the
+SITL has fixed outputs, its own rates and FS_THR_ENABLE 3's radio failsafe built in).
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ from bimppi_link.protocol import (
     INSP_TMO_MS_DEFAULT,
     INSP_TMO_MS_RANGE,
 )
+
+from .failsafes import FailsafeSettings
 
 # MAV_PARAM_TYPE
 INT8, INT16, INT32, REAL32 = 2, 4, 6, 9
@@ -67,12 +71,27 @@ PATCH_PARAMS = (
     ParamSpec("INSP_PUSH", REAL32, INSP_PUSH_DEFAULT, (0.0, 1.0)),
 )
 
-# ArduCopter's types for the stock parameters the frame's file sets (and SYSID_THISMAV);
-# every name in that file must be here (tests/sitl/test_params.py checks it).
+# The stock parameters the SITL's GCS and battery failsafes read: always there, at
+# ArduCopter's defaults (sitl/failsafes.py) unless the frame's file sets them.
+_FS = FailsafeSettings()
+FAILSAFE_PARAMS = (
+    ParamSpec("FS_GCS_ENABLE", INT8, _FS.gcs_enable),
+    ParamSpec("FS_GCS_TIMEOUT", REAL32, _FS.gcs_timeout_s, (2, 120)),
+    ParamSpec("FS_OPTIONS", INT32, _FS.options),
+    ParamSpec("BATT_LOW_VOLT", REAL32, _FS.low_volt),
+    ParamSpec("BATT_CRT_VOLT", REAL32, _FS.critical_volt),
+    ParamSpec("BATT_LOW_TIMER", INT8, _FS.low_timer_s, (0, 120)),
+    ParamSpec("BATT_FS_LOW_ACT", INT8, _FS.low_action),
+    ParamSpec("BATT_FS_CRT_ACT", INT8, _FS.critical_action),
+    ParamSpec("SIM_BATT_VOLTAGE", REAL32, _FS.sim_voltage),
+)
+
+# ArduCopter's types for the other stock parameters the frame's file sets (and
+# SYSID_THISMAV); every name in that file must be here or above (tests/sitl/test_params.py
+# checks it).
 _STOCK_INT8 = ("FRAME_CLASS", "FRAME_TYPE", "MOT_PWM_TYPE", "MOT_SAFE_DISARM", "FLTMODE_CH",
                "FLTMODE1", "FLTMODE2", "FLTMODE3", "FLTMODE4", "FLTMODE5", "FLTMODE6",
-               "FS_THR_ENABLE", "FS_GCS_ENABLE", "FS_CRASH_CHECK", "BATT_FS_LOW_ACT",
-               "BATT_FS_CRT_ACT", "DISARM_DELAY")
+               "FS_THR_ENABLE", "FS_CRASH_CHECK", "DISARM_DELAY")
 _STOCK_INT16 = ("SYSID_THISMAV", "MOT_PWM_MIN", "MOT_PWM_MAX", "FS_THR_VALUE",
                 "SCHED_LOOP_RATE", "MAV1_EXTRA1", "MAV1_RC_CHAN", "MAV2_EXTRA1",
                 "MAV2_RC_CHAN", "MAV3_EXTRA1", "MAV3_RC_CHAN",
@@ -136,10 +155,11 @@ class ParamStore:
     def boot(cls, autopilot: Any, frame_values: dict[str, float]) -> ParamStore:
         """The store at boot: patch defaults, then the frame's values, then what the SITL's
         configuration `autopilot` (sitl.config.AutopilotConfig) sets."""
-        unknown = sorted(set(frame_values) - set(STOCK_TYPES) - {s.name for s in PATCH_PARAMS})
+        defaulted = (*PATCH_PARAMS, *FAILSAFE_PARAMS)
+        unknown = sorted(set(frame_values) - set(STOCK_TYPES) - {s.name for s in defaulted})
         if unknown:
             raise ParamFileError(f"parameters with no known type: {', '.join(unknown)}")
-        specs = list(PATCH_PARAMS)  # ... then the stock ones the file sets (no defaults here)
+        specs = list(defaulted)  # ... then the stock ones the file sets (no defaults here)
         specs += [ParamSpec(name, STOCK_TYPES[name], 0.0) for name in STOCK_TYPES
                   if name in frame_values or name == "SYSID_THISMAV"]
         values = {s.name: float(s.default) for s in specs}
@@ -191,13 +211,21 @@ class ParamStore:
 
     def apply_to(self, ap: Any) -> None:
         """Make the live parameters take effect in the emulated autopilot
-        (sitl.autopilot.Autopilot): its stream's timeout and companion, HOLD's push."""
+        (sitl.autopilot.Autopilot): its stream's timeout and companion, HOLD's push, the
+        failsafes' settings."""
         ap.stream.timeout_us = effective_timeout_ms(self.values["INSP_TMO_MS"]) * 1000
         ap.stream.companion = (int(self.values["INSP_CMP_SYSID"]) or ap.sysid,
                                int(self.values["INSP_CMP_COMPID"]))
         push = min(max(self.values["INSP_PUSH"], 0.0), 1.0)
         if push != ap.cfg.insp_push:
             ap.cfg = replace(ap.cfg, insp_push=push)
+        v = self.values
+        ap.failsafe_settings = FailsafeSettings(
+            gcs_enable=int(v["FS_GCS_ENABLE"]), gcs_timeout_s=v["FS_GCS_TIMEOUT"],
+            options=int(v["FS_OPTIONS"]), sim_voltage=v["SIM_BATT_VOLTAGE"],
+            low_volt=v["BATT_LOW_VOLT"], critical_volt=v["BATT_CRT_VOLT"],
+            low_timer_s=int(v["BATT_LOW_TIMER"]), low_action=int(v["BATT_FS_LOW_ACT"]),
+            critical_action=int(v["BATT_FS_CRT_ACT"]))
 
 
 def param_id(raw: Any) -> str:

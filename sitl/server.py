@@ -29,6 +29,7 @@ from bimppi_link.protocol import (
     ARM_DISARM_FORCE,
     ATTITUDE_RATE_HZ_DEFAULT,
     AUTOPILOT_COMPID,
+    DEFAULT_GCS_SYSID,
     HEARTBEAT_PERIOD_S,
     INSP_TMO_MS_DEFAULT,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -334,10 +335,25 @@ class Server:
             self._garbage()
             self.log(f"sitl: dropped a {mtype}: {exc!r}")
 
+    def _gcs_traffic(self, mtype: str, m: object) -> bool:
+        """What ArduPilot counts as its GCS being there (sysid_mygcs_seen): a HEARTBEAT,
+        an RC_CHANNELS_OVERRIDE or a MANUAL_CONTROL for us, from the GCS's system id."""
+        if m.get_srcSystem() != DEFAULT_GCS_SYSID:  # type: ignore[attr-defined]
+            return False
+        if mtype == "HEARTBEAT":
+            return True
+        if mtype == "RC_CHANNELS_OVERRIDE":
+            return m.target_system in (0, self.ap.sysid)  # type: ignore[attr-defined]
+        if mtype == "MANUAL_CONTROL":
+            return m.target == self.ap.sysid  # type: ignore[attr-defined]
+        return False
+
     def _dispatch(self, link: UdpLink, mtype: str, msg: object) -> None:
         m = msg
         t = self.v.t_us
         ap = self.ap
+        if self._gcs_traffic(mtype, m):
+            ap.gcs_seen(t)
         if mtype == "SET_ACTUATOR_CONTROL_TARGET":
             ap.on_frame(t, m.target_system, m.target_component, m.group_mlx,  # type: ignore
                         m.time_usec, list(m.controls),  # type: ignore[attr-defined]
@@ -414,7 +430,7 @@ class Server:
             if p[0] not in (0.0, 1.0):
                 return MAV_RESULT_DENIED
             force = round(p[1]) == ARM_DISARM_FORCE
-            why = self.params.prearm_failure()
+            why = self.params.prearm_failure() or ap.prearm_failure()
             if p[0] == 1.0 and not ap.armed and not force and why is not None:
                 ap.text(MAV_SEVERITY_CRITICAL, f"PreArm: {why}")  # forcing skips checks
                 return MAV_RESULT_FAILED
@@ -475,7 +491,9 @@ class Server:
             vx, vy, vz = e.velocity
             mav.local_position_ned_send(ms, px, -py, -pz, vx, -vy, -vz)
         elif msg_id == MSG_SYS_STATUS:
-            mav.sys_status_send(0, 0, 0, 0, 16800, -1, -1, 0, 0, 0, 0, 0, 0)
+            # voltage_battery in mV (uint16), no current or remaining measured
+            mv = min(max(round(self.ap.battery_voltage * 1000), 0), 0xFFFF)
+            mav.sys_status_send(0, 0, 0, 0, mv, -1, -1, 0, 0, 0, 0, 0, 0)
 
     def _echo(self, link: UdpLink) -> None:
         ap = self.ap

@@ -7,9 +7,11 @@ from __future__ import annotations
 from typing import Any
 
 from bimppi_link import schema
+from bimppi_link.protocol import ARMING_DELAY_S
 from sitl import config as sim_config
 from sitl.config import Resolved, SimConfig
 from sitl.physics import Physics
+from sitl.sim import SimVehicle
 
 QUIET: dict[str, Any] = {
     "disturbance": {"amplitude_rad_s2": 0.0, "shift_rad_s2": 0.0},
@@ -33,3 +35,11 @@ def pwm_for_force(phys: Physics, force: float) -> float:
     """The (fractional) PWM that gives `force` N on the simulated motor curve."""
     return 1500.0 + phys.curve.pwm_offset(force)
 
+
+
+def arm_past_delay(v: SimVehicle) -> None:
+    """Arm (forced) and tick through the arming delay, inside which every failsafe
+    disarms (ArduCopter's in_arming_delay)."""
+    v.autopilot.arm(True, v.t_us, force=True)
+    while v.autopilot.t_us - v.autopilot.armed_at_us < ARMING_DELAY_S * 1e6:
+        v.tick()

@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import math
 
-from sitl_helpers import make_config
+from sitl_helpers import arm_past_delay, make_config
 
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
+    ARMING_DELAY_S,
     RC_CHANNEL_ROLL,
     RC_CHANNEL_THROTTLE,
     CopterMode,
@@ -69,7 +70,8 @@ def test_rc_loss_in_inspect_continues() -> None:
     v = SimVehicle(make_config(), 0, None)
     ap = v.autopilot
     ap.arm(True, v.t_us, force=True)
-    for k in range(40):  # the companion's stream, enough for the entry rule
+    # the companion's stream past the arming delay (inside it every failsafe disarms)
+    for k in range(round(ARMING_DELAY_S * 1e6 / v.tick_us) + 40):
         ap.on_frame(v.t_us, 1, 1, ACTUATOR_GROUP, 10_000 + v.t_us, [-0.6] * 4 + [0] * 4)
         v.tick()
         del k
@@ -83,13 +85,13 @@ def test_rc_loss_in_inspect_continues() -> None:
 def test_rc_loss_in_a_stock_mode_lands_or_disarms_when_landed() -> None:
     v = SimVehicle(make_config(), 0, None)
     ap = v.autopilot
-    ap.arm(True, v.t_us, force=True)
+    arm_past_delay(v)
     ap.land_complete = False  # flying
     ap.set_rc_lost(True)
     assert ap.mode == CopterMode.LAND and ap.armed
     assert "Radio Failsafe" in texts(v)
     v2 = SimVehicle(make_config(), 0, None)
-    v2.autopilot.arm(True, v2.t_us, force=True)  # armed on the ground: landed
+    arm_past_delay(v2)  # armed on the ground: landed
     v2.autopilot.set_rc_lost(True)
     assert not v2.autopilot.armed
     assert "Radio Failsafe - Disarming" in texts(v2)
