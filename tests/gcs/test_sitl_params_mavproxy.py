@@ -11,6 +11,9 @@ import threading
 import time
 from pathlib import Path
 
+from sitl.config import AutopilotConfig
+from sitl.params import ParamStore
+
 from .mavproxy_run import REPO, require_mavproxy
 from .responder import free_udp_port
 
@@ -65,7 +68,8 @@ def test_param_show_and_set_in_real_mavproxy(tmp_path: Path) -> None:
                              "--quiet"], cwd=REPO)
     console = Console(f"udpout:127.0.0.1:{gcs}", tmp_path)
     try:
-        assert console.wait_for("Received 55 parameters"), console.out
+        count = len(ParamStore.boot_with_frame_file(AutopilotConfig()))  # the vehicle's
+        assert console.wait_for(f"Received {count} parameters"), console.out
         console.type("param show INSP_TMO_MS")
         assert console.wait_for("INSP_TMO_MS      100"), console.out
         console.type("param set INSP_TMO_MS 250")

@@ -443,3 +443,32 @@ def test_a_low_simulated_battery_over_udp_gives_the_battery_texts(rig: Rig) -> N
                                          ARM_DISARM_FORCE, 0, 0, 0, 0, 0))
     rig.settle(5)
     assert rig.vehicle.autopilot.armed  # forcing skips the checks
+
+
+def test_only_the_ground_stations_heartbeat_override_and_manual_control_count() -> None:
+    """sysid_mygcs_seen: a HEARTBEAT, an RC_CHANNELS_OVERRIDE or a MANUAL_CONTROL for this
+    vehicle from sysid 255; another sysid, another target or another message does not."""
+    r = Rig(gcs_peers=2)
+    try:
+        gcs, other = r.gcs
+        assert other.mav.srcSystem != DEFAULT_GCS_SYSID
+        watch = r.vehicle.autopilot.gcs_watch
+        keep = [65535] * 18
+
+        def counts(peer: Peer, msg: object) -> bool:
+            before = watch.last_seen_us
+            peer.send(msg)
+            r.settle(5)
+            return watch.last_seen_us != before
+
+        assert watch.last_seen_us is not None  # the rig's first heartbeat from 255
+        assert not counts(other, other.mav.heartbeat_encode(6, 8, 0, 0, 0))
+        assert not counts(other, other.mav.rc_channels_override_encode(1, 1, *keep))
+        assert not counts(gcs, gcs.mav.param_request_read_encode(1, 1, b"FS_OPTIONS", -1))
+        assert not counts(gcs, gcs.mav.rc_channels_override_encode(7, 1, *keep))
+        assert not counts(gcs, gcs.mav.manual_control_encode(7, 0, 0, 500, 0, 0))
+        assert counts(gcs, gcs.mav.rc_channels_override_encode(1, 1, *keep))
+        assert counts(gcs, gcs.mav.manual_control_encode(1, 0, 0, 500, 0, 0))
+        assert counts(gcs, gcs.mav.heartbeat_encode(6, 8, 0, 0, 0))
+    finally:
+        r.close()
