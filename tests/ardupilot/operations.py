@@ -183,3 +183,24 @@ def into_inspect_on_top(rig: Rig, s: Session) -> None:
     assert s.gcs.wait_text("node", "contact push reached", s.wall(20)), s.node.tail()
     rig.ap.send_pilot_rc(PUSH_US)
     time.sleep(1.0)  # the push settles before a plan
+
+
+def start_goto(s: Session, angle_deg: float, rate_deg_s: float) -> float:
+    """The ground station's goto (the shorter way), accepted; returns when it was asked
+    (time.monotonic), for waiting on its completion text."""
+    from bimppi_link.protocol import MAV_CMD_PLAN_GOTO, MAV_RESULT_ACCEPTED
+
+    since = time.monotonic()
+    result, why = s.gcs.until_accepted(MAV_CMD_PLAN_GOTO, angle_deg, rate_deg_s, 0,
+                                       timeout=s.wall(30))
+    assert result == MAV_RESULT_ACCEPTED, why
+    return since
+
+
+def wait_goto_done(s: Session, since: float) -> None:
+    assert s.gcs.wait_text("node", "PLAN: goto complete", s.wall(40), since), s.node.tail()
+
+
+def fly_goto(s: Session, angle_deg: float, rate_deg_s: float = 20.0) -> None:
+    wait_goto_done(s, start_goto(s, angle_deg, rate_deg_s))
+

@@ -30,12 +30,15 @@ from operations import (
     ROLL_TOLERANCE_DEG,
     Rig,
     booted_rig,
+    fly_goto,
     into_inspect_on_top,
     inverted_error_deg,
     last_contact,
     session,
+    start_goto,
     truth_now,
     truth_rows,
+    wait_goto_done,
 )
 from pilot_link import GCS_SYSID, INSPECT, REVERSE
 
@@ -91,34 +94,23 @@ def _failsafe_texts(texts: list[str]) -> list[str]:
 # --- 1 ------------------------------------------------------------------------------------
 @pytest.mark.ardupilot
 def test_gcs_loss_mid_inspection_continues(rig: Rig, tmp_path: Path) -> None:
-    from bimppi_link.protocol import MAV_CMD_PLAN_GOTO, MAV_RESULT_ACCEPTED
-
     ap, pilot = rig.ap, rig.pilot
     assert last_contact(ap.truth_log) == "pipe", "starts on top of the pipe (boot pose)"
     s = session(rig, tmp_path / "gcs-loss")
     try:
         into_inspect_on_top(rig, s)
-        since = time.monotonic()
         t0 = truth_now(ap.truth_log)
-        result, why = s.gcs.until_accepted(MAV_CMD_PLAN_GOTO, 90.0, 8.0, 0,
-                                           timeout=s.wall(30))
-        assert result == MAV_RESULT_ACCEPTED, why
+        since = start_goto(s, 90.0, 8.0)
         time.sleep(1.0)
         texts, modes = _gcs_loss(rig)
         print(f"\nGCS loss in INSPECT: modes {sorted(modes)}, texts {_failsafe_texts(texts)}")
         assert any("GCS Failsafe - Continuing" in t for t in texts), texts
         assert modes == {INSPECT}, f"the mode changed in the GCS failsafe: {modes}"
-        assert s.gcs.wait_text("node", "PLAN: goto complete", s.wall(40), since), \
-            s.node.tail()
+        wait_goto_done(s, since)
         contacts = sorted({r["contact"] for r in truth_rows(ap.truth_log, t0)})
         assert contacts == ["pipe"], f"left the pipe: {contacts}"
         # home to the top for the next test, staying in I
-        since = time.monotonic()
-        result, why = s.gcs.until_accepted(MAV_CMD_PLAN_GOTO, 0.0, 20.0, 0,
-                                           timeout=s.wall(30))
-        assert result == MAV_RESULT_ACCEPTED, why
-        assert s.gcs.wait_text("node", "PLAN: goto complete", s.wall(40), since), \
-            s.node.tail()
+        fly_goto(s, 0.0)
         assert pilot.seen.mode == INSPECT
     finally:
         s.close()

@@ -34,6 +34,7 @@ from operations import (
     Rig,
     booted_rig,
     climb_onto_the_underside,
+    fly_goto,
     into_inspect_on_top,
     inverted_error_deg,
     last_contact,
@@ -125,19 +126,12 @@ def test_bottom_to_top_from_the_floor_with_rc_losses_in_reverse_and_inspect(
 @pytest.mark.ardupilot
 def test_reconnect_after_the_companion_link_is_cut_mid_inspection(
         rig: Rig, tmp_path: Path) -> None:
-    from bimppi_link.protocol import MAV_CMD_PLAN_GOTO, MAV_RESULT_ACCEPTED
-
     ap, pilot = rig.ap, rig.pilot
     assert last_contact(ap.truth_log) == "pipe", "starts on top of the pipe (after test 2)"
     s = session(rig, tmp_path / "reconnect")
     try:
         into_inspect_on_top(rig, s)
-        since = time.monotonic()
-        result, why = s.gcs.until_accepted(MAV_CMD_PLAN_GOTO, 60.0, 20.0, 0,
-                                           timeout=s.wall(30))
-        assert result == MAV_RESULT_ACCEPTED, why
-        assert s.gcs.wait_text("node", "PLAN: goto complete", s.wall(40), since), \
-            s.node.tail()
+        fly_goto(s, 60.0)
         t_cut = time.monotonic()
         truth_cut = truth_now(ap.truth_log)
         rig.link.cut()
@@ -156,12 +150,7 @@ def test_reconnect_after_the_companion_link_is_cut_mid_inspection(
         assert contacts == ["pipe"], contacts
         assert dev < 10.0
         # the companion has the vehicle again: home to the top, N, disarm
-        since = time.monotonic()
-        result, why = s.gcs.until_accepted(MAV_CMD_PLAN_GOTO, 0.0, 20.0, 0,
-                                           timeout=s.wall(30))
-        assert result == MAV_RESULT_ACCEPTED, why
-        assert s.gcs.wait_text("node", "PLAN: goto complete", s.wall(40), since), \
-            s.node.tail()
+        fly_goto(s, 0.0)
         leave_to_n_and_disarm(rig, s)
     finally:
         s.close()

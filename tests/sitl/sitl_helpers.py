@@ -43,3 +43,16 @@ def arm_past_delay(v: SimVehicle) -> None:
     v.autopilot.arm(True, v.t_us, force=True)
     while v.autopilot.t_us - v.autopilot.armed_at_us < ARMING_DELAY_S * 1e6:
         v.tick()
+
+
+def pressing_in_reverse(name: str, duration_s: float, *more_steps: str) -> str:
+    """A scenario: inverted on the floor under the pipe, REVERSE climbs onto the underside
+    and presses on at 1620 us (the start of bottom-top-start); then `more_steps` (YAML
+    flow mappings, one per step)."""
+    steps = ["{at: 1.0, arm: true}", "{after: 2.5, rc: {throttle: 1540}}",
+             "{after: 0.8, rc: {throttle: 1490}}", "{when_contact: pipe, rc: {throttle: 1620}}",
+             *more_steps]
+    return (f"name: {name}\nduration_s: {duration_s:g}\n"
+            "start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}\n"
+            "steps:\n" + "".join(f"  - {step}\n" for step in steps))
+

@@ -13,7 +13,7 @@ from dataclasses import replace
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from sitl_helpers import arm_past_delay, make_config
+from sitl_helpers import arm_past_delay, make_config, pressing_in_reverse
 from sitl_rig import Peer, Rig
 
 from bimppi_link.protocol import (
@@ -177,16 +177,7 @@ def hovering_in(mode: CopterMode, settings: FailsafeSettings = ON) -> SimVehicle
 
 
 # REVERSE pressed onto the pipe's underside (as tests/sitl/test_rc_failsafe.py)
-UNDER_THE_PIPE = """\
-name: pressing-in-reverse
-duration_s: 9
-start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}
-steps:
-  - {at: 1.0, arm: true}
-  - {after: 2.5, rc: {throttle: 1540}}
-  - {after: 0.8, rc: {throttle: 1490}}
-  - {when_contact: pipe, rc: {throttle: 1620}}
-"""
+UNDER_THE_PIPE = pressing_in_reverse("pressing-in-reverse", 9)
 
 
 @pytest.fixture

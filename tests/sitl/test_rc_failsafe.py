@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from sitl_helpers import arm_past_delay, make_config
+from sitl_helpers import arm_past_delay, make_config, pressing_in_reverse
 
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
@@ -21,18 +21,9 @@ from sitl.physics import Contact
 from sitl.sim import SimVehicle
 
 # bottom-top-start up to the push on the underside, then the receiver's link goes
-REVERSE_SCENARIO = """\
-name: rc-loss-in-reverse
-duration_s: 14
-start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}
-steps:
-  - {at: 1.0, arm: true}
-  - {after: 2.5, rc: {throttle: 1540}}
-  - {after: 0.8, rc: {throttle: 1490}}
-  - {when_contact: pipe, rc: {throttle: 1620}}
-  - {after: 2.0, rc_lost: true, note: the receiver's link goes}
-  - {after: 0.5, rc: {throttle: 1000}, note: "stale: the vehicle must not see it"}
-"""
+REVERSE_SCENARIO = pressing_in_reverse(
+    "rc-loss-in-reverse", 14, "{after: 2.0, rc_lost: true, note: the receiver's link goes}",
+    '{after: 0.5, rc: {throttle: 1000}, note: "stale: the vehicle must not see it"}')
 
 
 def texts(v: SimVehicle) -> list[str]:
