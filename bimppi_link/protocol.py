@@ -295,6 +295,70 @@ PLAN_RATE_MIN_DEG_S = 0.5
 GOTO_SHORTEST = 0
 
 
+# --- inspection jobs (docs/jobs.md) ----------------------------------------------------------
+# A job travels GCS -> companion by the MAVLink mission protocol (bimppi_link/job_transfer.py),
+# one MISSION_ITEM_INT per fact, frame MAV_FRAME_MISSION, to (S, COMPANION_COMPID).
+MAV_CMD_JOB_START = 31013  # MAV_CMD_USER_4: fly the loaded job (no params)
+MAV_CMD_JOB_CONTROL = 31014  # MAV_CMD_USER_5: param1 a JobControl
+
+
+class JobControl(IntEnum):
+    """MAV_CMD_JOB_CONTROL param1."""
+
+    PAUSE = 0
+    RESUME = 1
+    ABORT = 2
+
+
+class JobItem(IntEnum):
+    """MISSION_ITEM_INT.command of a job's items (user range, 31000+)."""
+
+    PIPE = 31000  # param1 diameter_m, param2 gear_height_m (NaN: none)
+    KEEP_OUT = 31001  # param1 from_deg, param2 to_deg (named "keep-out 1", 2, ... in order)
+    JOB = 31002  # param1 dwell tolerance_deg, param2 hold_s, param3 timeout_s, param4 passes
+    SEGMENT = 31003  # param1 from_deg, param2 to_deg, param3 direction, param4 rate_deg_s,
+    # z stop_every_deg (NaN: none)
+    STOP = 31004  # param1 angle_deg: a stop of the latest SEGMENT
+
+
+class JobState(IntEnum):
+    """The companion's job state, reported as CompanionValue.JOB_STATE."""
+
+    NONE = 0
+    LOADED = 1
+    RUNNING = 2
+    PAUSED = 3
+    DONE = 4
+    ABORTED = 5
+
+
+JOB_TEXT_PREFIX = "JOB: "  # the companion's STATUSTEXT per stop and at the end of a job
+
+# The MAVLink mission protocol's numbers the job transfer uses (common.xml).
+MAV_FRAME_MISSION = 2
+MAV_MISSION_TYPE_MISSION = 0
+MAV_MISSION_TYPE_ALL = 255  # MISSION_CLEAR_ALL of every type
+# Each side waits this long for the other's next message before sending its own again, and
+# gives up after this many resends (the mission protocol's usual figures).
+MISSION_TIMEOUT_S = 1.5
+MISSION_RETRIES = 5
+JOB_MAX_ITEMS = 1000  # a longer MISSION_COUNT is answered MAV_MISSION_NO_SPACE
+
+
+class MissionResult(IntEnum):
+    """MAV_MISSION_RESULT: MISSION_ACK.type."""
+
+    ACCEPTED = 0
+    ERROR = 1
+    UNSUPPORTED_FRAME = 2
+    UNSUPPORTED = 3
+    NO_SPACE = 4
+    INVALID = 5
+    INVALID_SEQUENCE = 13
+    DENIED = 14
+    OPERATION_CANCELLED = 15
+
+
 # --- RC collective in INSPECT -----------------------------------------------------------------
 # Up to contract v2 HOLD applied "the RC collective thrust, pushing toward the pipe"; from v3
 # HOLD reads no stick, and this map is what the companion's collective guards assume the
@@ -350,6 +414,10 @@ class CompanionValue(StrEnum):
     REF = "LNK_REF"  # rad, the reference
     PHI = "LNK_PHI"  # rad, the angle
     TAU = "LNK_TAU"  # N m, the roll torque
+    JOB_STATE = "LNK_JSTATE"  # JobState, once a second to every link
+    JOB_DONE = "LNK_JDONE"  # stops done
+    JOB_STOPS = "LNK_JSTOPS"  # stops in the job
+    JOB_COVERED = "LNK_JCOV"  # deg covered
 # (+ COMPANION_VALUE_PREFIX + accounting.InputCounts.named_values: datagrams dropped)
 
 
