@@ -245,6 +245,11 @@ class JobSender:
         self.requested: int | None = None  # the latest item asked for
 
     @property
+    def deadline(self) -> float:
+        """When `poll` resends or gives up (inf once ended)."""
+        return self._deadline
+
+    @property
     def waiting_for(self) -> str:
         """The answer awaited, in words (for the operator when it never comes)."""
         if self.requested is None:

@@ -332,6 +332,16 @@ class JobState(IntEnum):
     ABORTED = 5
 
 
+class JobValue(StrEnum):
+    """The companion's job progress, NAMED_VALUE_FLOATs beside CompanionValue's, sent by a
+    companion that flies jobs (the ground station shows them when they come)."""
+
+    STATE = "LNK_JSTATE"  # JobState
+    DONE = "LNK_JDONE"  # stops done
+    STOPS = "LNK_JSTOPS"  # stops in the job
+    COVERED = "LNK_JCOV"  # deg covered
+
+
 JOB_TEXT_PREFIX = "JOB: "  # the companion's STATUSTEXT per stop and at the end of a job
 
 # The MAVLink mission protocol's numbers the job transfer uses (common.xml).
@@ -414,10 +424,6 @@ class CompanionValue(StrEnum):
     REF = "LNK_REF"  # rad, the reference
     PHI = "LNK_PHI"  # rad, the angle
     TAU = "LNK_TAU"  # N m, the roll torque
-    JOB_STATE = "LNK_JSTATE"  # JobState, once a second to every link
-    JOB_DONE = "LNK_JDONE"  # stops done
-    JOB_STOPS = "LNK_JSTOPS"  # stops in the job
-    JOB_COVERED = "LNK_JCOV"  # deg covered
 # (+ COMPANION_VALUE_PREFIX + accounting.InputCounts.named_values: datagrams dropped)
 
 

@@ -21,8 +21,10 @@ from ..protocol import (
     GCS_COMPID,
     MAV_AUTOPILOT_INVALID,
     MAV_TYPE_GCS,
+    MISSION_TIMEOUT_S,
 )
 from .commands import Command, Verdict
+from .job_upload import UploadTracker, send
 from .tracker import AckTracker
 
 DEFAULT_URL = "udpout:127.0.0.1:14550"
@@ -147,3 +149,23 @@ class GcsConnection:
                     sink(msg, self.clock())
                 tracker.feed(msg, self.clock())
         return verdict
+
+    def run_upload(self, job: Any, sink: Callable[[Any, float], None] | None = None,
+                   timeout_s: float = MISSION_TIMEOUT_S) -> Verdict:
+        """Upload `job` (a job.JobFile) to the companion by the mission protocol and wait
+        for its MISSION_ACK (and, on refusal, the STATUSTEXT that gives the reason)."""
+        if self.target_sysid is None:
+            raise RuntimeError("no companion yet: call wait_companion first")
+        target = self.target_sysid
+        tracker = UploadTracker(job, target, self.sysid, require_signed=self.signing,
+                                timeout_s=timeout_s)
+        send(self.conn.mav, target, tracker.start(self.clock()))
+        while tracker.verdict is None:
+            msg = self.recv(max(tracker.wake_at - self.clock(), 0.0))
+            now = self.clock()
+            if msg is not None:
+                if sink is not None:
+                    sink(msg, now)
+                send(self.conn.mav, target, tracker.feed(msg, now))
+            send(self.conn.mav, target, tracker.poll(now))
+        return tracker.verdict

@@ -66,6 +66,7 @@ from ..protocol import (
 from . import mav, resume_file, signing
 from .command_gate import CommandGate, addressed_to_us, command_name
 from .hot_codec import FrameEncoder
+from .job_link import JobLink
 from .link_watch import LinkWatch
 from .logs import Logs
 from .loop_stats import LoopStats, companion_values
@@ -121,6 +122,7 @@ class Node:
                 signing.TimestampStore(stamps) if stamps is not None else None)
             self.signer.install(self.command_link)
         self.gate = CommandGate(ls.gcs_sysid, self.command_link, self.signer)
+        self.jobs = JobLink(self.loop, self.gate, self._text)
         self._tlog = self.logs.tlog_file()
 
         self._last_att_wall: float | None = None
@@ -255,6 +257,9 @@ class Node:
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if mtype == "COMMAND_LONG":
             self._on_command(msg, conn, src, comp)
+            return
+        if mtype.startswith("MISSION_") and conn is self.command_link \
+                and self.jobs.handle(msg, conn, self.sysid, time.monotonic()):
             return
         if comp != AUTOPILOT_COMPID or conn is not self.ap:
             return
@@ -541,6 +546,7 @@ class Node:
                 self._send_heartbeat()
             self._check_link(now)
         self._check_stale(now)
+        self.jobs.poll(now)
         heard = self.watch.last_heard
         silent = self._silence.due(now, heard)
         if silent is not None:

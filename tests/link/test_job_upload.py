@@ -1,0 +1,94 @@
+"""A job uploaded by the ground station's sender to a real companion node over loopback UDP
+(bimppi_link/gcs/job_upload.py -> bimppi_link/link/job_link.py): the mission protocol end to
+end, the companion's answer and its reason."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from bimppi_link import job
+from bimppi_link.data import __file__ as data_init
+from bimppi_link.gcs.commands import ExitCode
+from bimppi_link.gcs.connection import GcsConnection
+from bimppi_link.inspection_loop import InspectionLoop
+from bimppi_link.link import job_link
+from bimppi_link.protocol import COMPANION_COMPID, MAV_MISSION_TYPE_MISSION, MissionResult
+
+from .fakes import Gcs, wait_for
+from .test_node import Harness
+
+EXAMPLE = Path(data_init).with_name("job-two-supports.yaml")
+
+
+@pytest.fixture
+def harness(tmp_path: Path) -> Iterator[Harness]:
+    h = Harness(tmp_path)
+    yield h
+    h.close()
+
+
+def station(harness: Harness, sysid: int = 255) -> GcsConnection:
+    conn = GcsConnection(f"udpout:127.0.0.1:{harness.gcs_port}", sysid)
+    assert conn.wait_companion(5.0) == harness.sysid
+    return conn
+
+
+def test_the_example_job_travels_and_the_companion_answers(harness: Harness) -> None:
+    loaded: list[job.JobFile] = []
+    real = InspectionLoop.load_job  # type: ignore[attr-defined]
+
+    def spy(loop: InspectionLoop, j: job.JobFile) -> object:
+        loaded.append(j)
+        return real(loop, j)
+
+    harness.node.loop.load_job = spy.__get__(harness.node.loop)  # type: ignore[attr-defined]
+    sent = job.load(EXAMPLE)
+    with station(harness) as conn:
+        verdict = conn.run_upload(sent)
+    # Every item arrived: the companion's job is the file's, names apart.
+    assert len(loaded) == 1
+    assert [s.angle_deg for s in job.stops(loaded[0].job)] == \
+        [s.angle_deg for s in job.stops(sent.job)]
+    assert loaded[0].pipe == sent.pipe and loaded[0].job == sent.job
+    assert [k.label for k in loaded[0].keep_out] == ["keep-out 88..118 deg (keep-out 1)",
+                                                     "keep-out 242..272 deg (keep-out 2)"]
+    # This companion does not fly jobs yet: the refusal comes back with its reason.
+    assert real is job_link._jobs_not_flown, "the loop flies jobs now: assert acceptance"
+    assert verdict.exit_code == ExitCode.DENIED
+    assert verdict.result == MissionResult.INVALID
+    assert verdict.summary == ("job load 'two supports, twelve stops' (12 stops): INVALID: "
+                               "JOB_LOAD refused: state: " + job_link.JOBS_NOT_FLOWN)
+
+
+def test_a_station_the_gate_refuses_gets_denied_with_the_reason(harness: Harness) -> None:
+    with station(harness, sysid=42) as conn:
+        verdict = conn.run_upload(job.load(EXAMPLE))
+    assert verdict.exit_code == ExitCode.DENIED
+    assert verdict.result == MissionResult.DENIED
+    assert verdict.reason == "JOB_LOAD refused: sysid: 42 is not the GCS (255)"
+
+
+def test_an_upload_to_no_companion_names_the_step(harness: Harness) -> None:
+    with station(harness) as conn:
+        conn.target_sysid = 99  # a vehicle that is not there: nothing answers
+        verdict = conn.run_upload(job.load(EXAMPLE), timeout_s=0.2)
+    assert verdict.exit_code == ExitCode.TIMEOUT
+    assert verdict.summary.endswith("no MISSION_REQUEST for item 0 (after MISSION_COUNT) "
+                                    "after 6 tries, 0.2 s each from the companion")
+
+
+def test_clear_all_and_another_components_items(harness: Harness) -> None:
+    gcs = Gcs(harness.gcs_port)
+    gcs.conn.mav.mission_clear_all_send(harness.sysid, COMPANION_COMPID,
+                                        MAV_MISSION_TYPE_MISSION)
+    ack = wait_for(lambda: gcs.conn.recv_match(type="MISSION_ACK", blocking=True,
+                                               timeout=0.5))
+    assert ack.type == MissionResult.ACCEPTED  # nothing loaded: nothing to keep
+    # A MISSION_COUNT to the autopilot's component is not the companion's to answer.
+    gcs.conn.mav.mission_count_send(harness.sysid, 1, 3, MAV_MISSION_TYPE_MISSION)
+    assert gcs.conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True,
+                               timeout=0.5) is None
+    gcs.close()
