@@ -14,6 +14,7 @@ from typing import Any
 
 from ..protocol import DEFAULT_GCS_SYSID, INSPECTION_PLANS, PLAN_NAMES
 from .commands import (
+    JOB_ACTIONS,
     ArgumentError,
     Command,
     ExitCode,
@@ -22,6 +23,7 @@ from .commands import (
     disarm_command,
     goto_command,
     home_command,
+    job_command,
     mode_command,
     parse_direction,
     parse_plan_kind,
@@ -144,6 +146,29 @@ def register(subparsers: Any) -> None:
         _ack_options(d)
         d.set_defaults(func=cmd_arm if verb == "arm" else cmd_disarm)
 
+    j = sub.add_parser("job", help="inspection jobs: load FILE, start, pause, resume, abort, "
+                                   "status (docs/jobs.md)")
+    jobs = j.add_subparsers(dest="job_action", metavar="ACTION")
+    jobs.required = True
+    jl = jobs.add_parser("load", help="check a job file and upload it to the companion "
+                                      "(the MAVLink mission protocol); it checks it again")
+    jl.add_argument("file", metavar="FILE")
+    _connection_options(jl)
+    jl.set_defaults(func=cmd_job_load)
+    for action, what in zip(JOB_ACTIONS, ("fly the loaded job", "pause the job: hold where "
+                                          "it is", "resume a paused job",
+                                          "abort the job: hold where it is"), strict=True):
+        ja = jobs.add_parser(action, help=what)
+        _connection_options(ja)
+        _ack_options(ja)
+        ja.set_defaults(func=cmd_job_control)
+    js = jobs.add_parser("status", help="the job's state, stops done, angle covered and "
+                                        "the companion's job reports")
+    _connection_options(js)
+    js.add_argument("--duration", type=_positive, default=2.0, metavar="S",
+                    help="listen this long before printing (default %(default)s)")
+    js.set_defaults(func=cmd_job_status)
+
     w = sub.add_parser("watch", help="live roll vs reference (plot, or terminal view)")
     _connection_options(w)
     w.add_argument("--terminal", action="store_true",
@@ -200,20 +225,27 @@ def _open(args: argparse.Namespace) -> Any:
     return conn
 
 
-def _send(args: argparse.Namespace, build: Any) -> int:
+def _opened(args: argparse.Namespace) -> Any:
+    """The connection, or the exit code of why it cannot be opened (said on stderr)."""
     try:
-        command: Command = build()
-    except ArgumentError as exc:
-        _err(str(exc))
-        return ExitCode.USAGE
-    try:
-        conn = _open(args)
+        return _open(args)
     except SigningKeyError as exc:
         _err(str(exc))
         return ExitCode.USAGE
     except OSError as exc:  # a link that cannot be opened (the message names it)
         _err(str(exc))
         return ExitCode.ERROR
+
+
+def _send(args: argparse.Namespace, build: Any) -> int:
+    try:
+        command: Command = build()
+    except ArgumentError as exc:
+        _err(str(exc))
+        return ExitCode.USAGE
+    conn = _opened(args)
+    if isinstance(conn, ExitCode):
+        return conn
     with conn:
         if conn.wait_companion(args.wait, compid=command.target_compid) is None:
             _err(f"no HEARTBEAT from the {command.target_name} (compid "
@@ -244,6 +276,52 @@ def cmd_home(args: argparse.Namespace) -> int:
 
 def cmd_abort(args: argparse.Namespace) -> int:
     return _send(args, abort_command)
+
+
+def cmd_job_control(args: argparse.Namespace) -> int:
+    return _send(args, lambda: job_command(args.job_action))
+
+
+def cmd_job_load(args: argparse.Namespace) -> int:
+    from .. import job as job_file
+    from ..schema import ConfigError
+
+    try:
+        job = job_file.load(args.file)
+    except ConfigError as exc:
+        _err(f"job {args.file}: {exc}")
+        return ExitCode.USAGE
+    conn = _opened(args)
+    if isinstance(conn, ExitCode):
+        return conn
+    with conn:
+        if conn.wait_companion(args.wait) is None:
+            _err(f"no HEARTBEAT from the companion on {args.url} within {args.wait:g} s")
+            return ExitCode.NO_COMPANION
+        verdict = conn.run_upload(job)
+    print(verdict.summary,
+          file=sys.stdout if verdict.exit_code == ExitCode.ACCEPTED else sys.stderr)
+    return verdict.exit_code
+
+
+def cmd_job_status(args: argparse.Namespace) -> int:
+    from .status import StatusModel, job_lines
+
+    conn = _opened(args)
+    if isinstance(conn, ExitCode):
+        return conn
+    model = StatusModel(args.target_system)
+    with conn:
+        end = conn.clock() + args.duration
+        while (left := end - conn.clock()) > 0:
+            msg = conn.recv(left)
+            if msg is not None:
+                model.feed(msg, conn.clock())
+    if model.status.companion_last_hb is None:
+        _err(f"no HEARTBEAT from the companion on {args.url} within {args.duration:g} s")
+        return ExitCode.NO_COMPANION
+    print("\n".join(job_lines(model.status)))
+    return ExitCode.ACCEPTED
 
 
 def cmd_arm(args: argparse.Namespace) -> int:

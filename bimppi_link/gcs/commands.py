@@ -19,6 +19,8 @@ from ..protocol import (
     INSPECTION_PLANS,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_JOB_CONTROL,
+    MAV_CMD_JOB_START,
     MAV_CMD_PLAN_ABORT,
     MAV_CMD_PLAN_GOTO,
     MAV_CMD_PLAN_START,
@@ -30,6 +32,7 @@ from ..protocol import (
     MAV_RESULT_UNSUPPORTED,
     MAV_SEVERITY_WARNING,
     PLAN_NAMES,
+    JobControl,
     PlanKind,
     Regime,
 )
@@ -216,6 +219,22 @@ def home_command(where: str, rate_deg_s: float) -> Command:
                    cmd.params)
 
 
+JOB_ACTIONS = ("start", *(c.name.lower() for c in JobControl))  # start pause resume abort
+
+
+def job_command(action: str) -> Command:
+    """`job start|pause|resume|abort`: the loaded job, on the companion."""
+    word = action.strip().lower()
+    if word == "start":
+        return Command("job start", MAV_CMD_JOB_START, _params())
+    try:
+        control = JobControl[word.upper()]
+    except KeyError:
+        raise ArgumentError(f"job: expected load, status, {', '.join(JOB_ACTIONS)}, got "
+                            f"{action!r}") from None
+    return Command(f"job {word}", MAV_CMD_JOB_CONTROL, _params(int(control)))
+
+
 def _options(rest: list[str], usage: str) -> dict[str, str]:
     """`--key value` / `--key=value` pairs of the word form (MAVProxy)."""
     out: dict[str, str] = {}
@@ -236,12 +255,13 @@ def _options(rest: list[str], usage: str) -> dict[str, str]:
 
 def command_from_words(words: Sequence[str]) -> Command:
     """`mode I`, `inspect full --rate 6 [--direction -1]`, `goto 90 --rate 6`,
-    `home top --rate 6`, `abort`, `arm [force]`, `disarm [force]` -> Command.
+    `home top --rate 6`, `abort`, `arm [force]`, `disarm [force]`,
+    `job start|pause|resume|abort` -> Command.
 
     The word form shared by the MAVProxy module; the CLI uses argparse and the same parsers.
     """
     if not words:
-        raise ArgumentError("expected mode, inspect, goto, home, abort, arm or disarm")
+        raise ArgumentError("expected mode, inspect, goto, home, abort, arm, disarm or job")
     verb, rest = words[0].lower(), list(words[1:])
     if verb == "mode":
         if len(rest) != 1:
@@ -251,6 +271,10 @@ def command_from_words(words: Sequence[str]) -> Command:
         if rest:
             raise ArgumentError("usage: abort (no arguments)")
         return abort_command()
+    if verb == "job":
+        if len(rest) != 1:
+            raise ArgumentError(f"usage: job {'|'.join(JOB_ACTIONS)}")
+        return job_command(rest[0])
     if verb in ("arm", "disarm"):
         if rest not in ([], ["force"], ["--force"]):
             raise ArgumentError(f"usage: {verb} [force]")
@@ -279,7 +303,7 @@ def command_from_words(words: Sequence[str]) -> Command:
                                 direction if direction is not None else GOTO_SHORTEST)
         return home_command(rest[0], rate)
     raise ArgumentError(f"unknown command {verb!r}: expected mode, inspect, goto, home, "
-                        "abort, arm or disarm")
+                        "abort, arm, disarm or job")
 
 
 # --- acknowledgement ------------------------------------------------------------------------

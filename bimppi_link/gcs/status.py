@@ -23,6 +23,7 @@ from ..protocol import (
     CONTROL_SLOT_PHI_REF,
     CONTROL_SLOT_TORQUE,
     ECHO_SLOT_AGE_MS,
+    JOB_TEXT_PREFIX,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MODE_NAMES,
     MOTOR_COUNT,
@@ -43,6 +44,8 @@ from ..protocol import (
     TEXT_STREAM_LOST,
     EchoState,
     EstimateValue,
+    JobState,
+    JobValue,
     Regime,
     hold_pwm,
     regime_of_mode,
@@ -381,6 +384,9 @@ def format_status(model: StatusModel, now: float) -> list[str]:
         f"companion  {companion_state_name(st.companion_state)}"
         f"   heartbeat {age_tag(st, 'companion_hb', now)}",
     ]
+    job = job_line(st)
+    if job is not None:
+        lines.append(job + _stamp_of(st, "companion_values", now))
     roll = st.phi if st.phi is not None else st.roll
     error = roll - st.phi_ref if roll is not None and st.phi_ref is not None else None
     lines.append(f"roll {_deg(roll)}{_stamp_of(st, roll_field(st), now)}"
@@ -441,6 +447,53 @@ def format_status(model: StatusModel, now: float) -> list[str]:
     lines.extend(f"  {_age(t.t, now):>10}  {_source(t.compid):>9}  {t.text}"
                  for t in st.texts)
     return lines
+
+
+def job_state(st: Status) -> JobState | None:
+    """The companion's job state from its values; None: it has not sent one."""
+    value = st.values.get(JobValue.STATE)
+    if value is None:
+        return None
+    try:
+        return JobState(round(value))
+    except ValueError:
+        return None
+
+
+def last_job_text(st: Status) -> Text | None:
+    """The companion's latest `JOB: ...` report (a stop, the end of the job)."""
+    for t in reversed(st.texts):
+        if t.compid == COMPANION_COMPID and t.text.startswith(JOB_TEXT_PREFIX):
+            return t
+    return None
+
+
+def job_line(st: Status) -> str | None:
+    """`job RUNNING  stops 3/12  covered 60°  (last: JOB: stop 3/12 ...)`, or None when no
+    job is loaded (or the companion reports no job state)."""
+    state = job_state(st)
+    if state is None or state is JobState.NONE:
+        return None
+    v = st.values
+
+    def count(name: str) -> str:
+        return f"{v[name]:.0f}" if name in v else "?"
+
+    covered = f"{v[JobValue.COVERED]:.0f}°" if JobValue.COVERED in v else "?°"
+    last = last_job_text(st)
+    return (f"job  {state.name}  stops {count(JobValue.DONE)}/{count(JobValue.STOPS)}  "
+            f"covered {covered}" + (f"  (last: {last.text})" if last is not None else ""))
+
+
+def job_lines(st: Status) -> list[str]:
+    """`bimppi gcs job status`: the job line and every job report heard."""
+    line = job_line(st)
+    if line is None:
+        line = "job  none loaded" if job_state(st) is JobState.NONE else \
+            "job  ? (the companion sends no job state: it does not fly jobs)"
+    reports = [t.text for t in st.texts
+               if t.compid == COMPANION_COMPID and t.text.startswith(JOB_TEXT_PREFIX)]
+    return [line, *(f"  {r}" for r in reports)]
 
 
 def estimate_line(values: dict[str, float]) -> str:
