@@ -490,7 +490,7 @@ def job_lines(st: Status) -> list[str]:
     line = job_line(st)
     if line is None:
         line = "job  none loaded" if job_state(st) is JobState.NONE else \
-            "job  ? (the companion sends no job state: it does not fly jobs)"
+            "job  ? (no job state heard from the companion: not yet, or it flies no jobs)"
     reports = [t.text for t in st.texts
                if t.compid == COMPANION_COMPID and t.text.startswith(JOB_TEXT_PREFIX)]
     return [line, *(f"  {r}" for r in reports)]
@@ -554,9 +554,13 @@ def status_line(model: StatusModel, now: float) -> str:
     echo = "?"
     if st.echo_state is not None:
         echo = {0: "off", 1: "ACTIVE", 2: "HOLD"}.get(st.echo_state, str(st.echo_state))
+    state = job_state(st)
+    job = "" if state is None or state is JobState.NONE else \
+        f" job {state.name} {st.values.get(JobValue.DONE, math.nan):.0f}/" \
+        f"{st.values.get(JobValue.STOPS, math.nan):.0f}"
     return (f"BiMPPI {mode_name(st.ap_mode)} node:{companion_state_name(st.companion_state)} "
             f"roll {_deg(roll, 1).strip()} ref {_deg(st.phi_ref, 1).strip()} "
-            f"err {_deg(error, 1).strip()} pwm {pwm} stream {echo}"
+            f"err {_deg(error, 1).strip()} pwm {pwm} stream {echo}{job}"
             + stale_summary(st, now))
 
 

@@ -15,7 +15,13 @@ from bimppi_link.cli import main
 from bimppi_link.data import __file__ as data_init
 from bimppi_link.gcs.commands import ArgumentError, ExitCode, command_from_words, job_command
 from bimppi_link.gcs.job_upload import UploadTracker
-from bimppi_link.gcs.status import StatusModel, format_status, job_line, job_lines
+from bimppi_link.gcs.status import (
+    StatusModel,
+    format_status,
+    job_line,
+    job_lines,
+    status_line,
+)
 from bimppi_link.job_transfer import SendCount, SendItem, encode
 from bimppi_link.protocol import (
     COMPANION_COMPID,
@@ -198,7 +204,7 @@ def test_job_status_of_a_companion_without_jobs(capsys: pytest.CaptureFixture[st
     with FakeCompanion() as fake:
         assert run("job", "status", "--url", fake.url, "--duration", "0.5") == \
             ExitCode.ACCEPTED
-    assert capsys.readouterr().out.startswith("job  ? (the companion sends no job state")
+    assert capsys.readouterr().out.startswith("job  ? (no job state heard from the companion")
 
 
 # --- the status views -----------------------------------------------------------------------
@@ -224,3 +230,5 @@ def test_the_status_screen_has_a_job_line_only_with_a_job() -> None:
                       ("JOB: complete, 12 of 12 stops",))
     assert job_line(done.status) == ("job  DONE  stops ?/?  covered ?°  "
                                      "(last: JOB: complete, 12 of 12 stops)")
+    assert " job RUNNING 3/12" in status_line(loaded, 1.5)
+    assert " job " not in status_line(none, 1.5)

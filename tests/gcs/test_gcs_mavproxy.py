@@ -87,3 +87,41 @@ def test_shim_makes_module_load_bimppi_work(tmp_path: Path) -> None:
     assert main(["gcs", "mavproxy-shim", "--dir", str(shim_dir)]) == 0
     text = (shim_dir / "mavproxy_bimppi.py").read_text()
     assert "from bimppi_link.gcs.mavproxy_bimppi import init" in text
+
+
+def test_jobs_in_real_mavproxy(tmp_path: Path) -> None:
+    from bimppi_link import job
+    from bimppi_link.data import __file__ as data_init
+    from bimppi_link.protocol import (
+        MAV_CMD_JOB_CONTROL,
+        MAV_CMD_JOB_START,
+        JobControl,
+        JobState,
+        JobValue,
+        MissionResult,
+    )
+
+    example = Path(data_init).with_name("job-two-supports.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(example.read_text().replace("diameter_m: 0.16", "diameter_m: 0.5"))
+    refusals = iter([(MissionResult.ACCEPTED, None),
+                     (MissionResult.DENIED, "JOB_LOAD refused: busy: a job is running")])
+    values = {JobValue.STATE: float(JobState.LOADED), JobValue.DONE: 0.0,
+              JobValue.STOPS: 12.0, JobValue.COVERED: 0.0}
+    with FakeCompanion(job_policy=lambda _j: next(refusals), values=values) as fake:
+        out = run_mavproxy(fake.url, ["bimppi job status", "bimppi set statusperiod 0.5",
+                                      f"bimppi job load {bad}", f"bimppi job load {example}",
+                                      "bimppi job start", "bimppi job pause",
+                                      f"bimppi job load {example}"],
+                           [r"bimppi: job pause: ACCEPTED", r"a job is running",
+                            r" job LOADED 0/12"], tmp_path)
+        jobs = list(fake.jobs)
+        received = [(m.command, m.param1) for m in fake.received]
+    assert f"bimppi: job {bad}: pipe.diameter_m: must be in [0.16, 0.36]" in out, out
+    assert "bimppi: job load 'two supports, twelve stops' (12 stops): ACCEPTED" in out, out
+    assert ("bimppi: job load 'two supports, twelve stops' (12 stops): DENIED: JOB_LOAD "
+            "refused: busy: a job is running") in out, out
+    assert "job  ? (no job state heard from the companion: not yet" in out, out  # at start
+    assert " job LOADED 0/12" in out, out  # the status line, once the values came
+    assert len(jobs) == 2 and jobs[0].job == job.load(example).job
+    assert received == [(MAV_CMD_JOB_START, 0), (MAV_CMD_JOB_CONTROL, JobControl.PAUSE)]
