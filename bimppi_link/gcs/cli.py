@@ -190,7 +190,14 @@ def register(subparsers: Any) -> None:
     r.add_argument("--out", metavar="DIR", default=None,
                    help="folder for the figures and metrics.json (default: LOG-report/)")
     r.add_argument("--json", action="store_true", help="print the metrics as JSON")
-    r.add_argument("--no-plots", action="store_true", help="metrics only")
+    r.add_argument("--no-plots", action="store_true",
+                   help="metrics only (with --job, its tables without the figure)")
+    r.add_argument("--job", metavar="FILE", default=None,
+                   help="the job file flown: adds its coverage polar plot and stop tables "
+                        "(coverage.png, coverage.csv, coverage.md; docs/jobs.md)")
+    r.add_argument("--stops", metavar="CSV", default=None,
+                   help=f"with --job: the companion's stop records (default: {STOPS_FILE} "
+                        "in LOG's folder, where the companion writes them)")
     r.add_argument("--config", metavar="FILE", default=None,
                    help="vehicle configuration, to label PWM outputs by paper motor "
                         "(default: the shipped paper vehicle)")
@@ -410,21 +417,37 @@ def cmd_report(args: argparse.Namespace) -> int:
     except LogError as exc:
         _err(str(exc))
         return ExitCode.ERROR
+    from ..sim.plots import PlotUnavailableError, require_matplotlib
+
     metrics = compute_metrics(samples, tlog)
     out_dir = Path(args.out) if args.out else log.with_name(log.stem + "-report")
     figures: list[str] = []
     warnings: list[str] = []
     if not args.no_plots:
-        from .plots import PlotUnavailableError, write_figures
+        from .plots import write_figures
 
         try:
             figures = [str(p) for p in write_figures(samples, out_dir,
                                                      _motor_outputs(args.config))]
         except PlotUnavailableError as exc:
             warnings.append(f"no figures: {exc}")
+    coverage: list[str] = []
+    if args.job:
+        figure = not args.no_plots
+        if figure:
+            try:
+                require_matplotlib()
+            except PlotUnavailableError as exc:
+                warnings.append(f"no coverage figure: {exc}")
+                figure = False
+        try:
+            coverage = _job_coverage(args, log, samples, out_dir, figure)
+        except JobReportError as exc:
+            _err(str(exc))
+            return ExitCode.ERROR
     out_dir.mkdir(parents=True, exist_ok=True)
     doc = to_json_ready(metrics, {"log": str(log), "tlog_path": str(tlog_path) if tlog else None,
-                                  "figures": figures})
+                                  "figures": figures, "coverage": coverage})
     (out_dir / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     for w in warnings:
         _err(w)
@@ -434,8 +457,39 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(render_table(metrics_table(metrics)))
         for f in figures:
             print(f"figure: {f}")
+        for f in coverage:
+            print(f"coverage: {f}")
         print(f"metrics: {out_dir / 'metrics.json'}")
     return ExitCode.ACCEPTED
+
+
+STOPS_FILE = "coverage.csv"  # the companion's stop records, in its log folder
+
+
+class JobReportError(ValueError):
+    """--job or --stops cannot be read; the message names the file and why."""
+
+
+def _job_coverage(args: argparse.Namespace, log: Path, samples: Any, out_dir: Path,
+                  figure: bool) -> list[str]:
+    """The job's coverage files from its file, the stop records and the logged angle of
+    the inspection rows (the job is flown in I)."""
+    from ..schema import ConfigError
+    from .coverage import CoverageDataError
+    from .coverage_plot import job_report
+    from .report import inspect_mask
+
+    stops = Path(args.stops) if args.stops else log.with_name(STOPS_FILE)
+    if not stops.is_file():
+        raise JobReportError(f"--stops: no stop records at {stops} (the companion writes "
+                             f"{STOPS_FILE} into its log folder while it flies a job)")
+    phi = samples["phi_rad"][inspect_mask(samples)]
+    try:
+        return [str(p) for p in job_report(out_dir, args.job, stops, phi, figure=figure)]
+    except ConfigError as exc:
+        raise JobReportError(f"--job {args.job}: {exc}") from None
+    except (CoverageDataError, OSError) as exc:
+        raise JobReportError(f"--stops: {exc}") from None
 
 
 def _motor_outputs(config: str | None) -> tuple[int, ...] | None:

@@ -85,8 +85,9 @@ def coverage_figure(records: Sequence[StopRecord], arcs: Sequence[Arc], job: Job
 
 
 def write_coverage(out_dir: str | Path, records: Sequence[StopRecord], arcs: Sequence[Arc],
-                   job: JobFile, stem: str = "coverage") -> list[Path]:
-    """`stem`.csv, `stem`.md (the stops) and `stem`.png (the figure) in `out_dir`."""
+                   job: JobFile, stem: str = "coverage", figure: bool = True) -> list[Path]:
+    """`stem`.csv, `stem`.md (the stops) and `stem`.png (the figure, unless not `figure`)
+    in `out_dir`; the tables are written before the figure needs matplotlib."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tol = job.job.dwell.tolerance_deg
@@ -94,11 +95,13 @@ def write_coverage(out_dir: str | Path, records: Sequence[StopRecord], arcs: Seq
     csv_path.write_text(stops_csv(records, tol), encoding="utf-8")
     md_path = out / f"{stem}.md"
     md_path.write_text(stops_markdown(records, tol, arcs), encoding="utf-8")
+    if not figure:
+        return [csv_path, md_path]
     return [csv_path, md_path, coverage_figure(records, arcs, job, out / f"{stem}.png")]
 
 
 def job_report(out_dir: str | Path, job_path: str | Path, stops_path: str | Path,
-               phi_rad: Sequence[float] | np.ndarray) -> list[Path]:
+               phi_rad: Sequence[float] | np.ndarray, figure: bool = True) -> list[Path]:
     """What `bimppi gcs report --job FILE --stops CSV` writes beside its figures: the job
     file, the companion's stop records (coverage.STOP_COLUMNS) and the logged unwrapped
     angle of the job's rows (the report's ``phi_rad`` column) -> write_coverage."""
@@ -108,4 +111,4 @@ def job_report(out_dir: str | Path, job_path: str | Path, stops_path: str | Path
     j = job_file.load(job_path)
     records = read_stops_csv(stops_path)
     return write_coverage(out_dir, records, arcs_from_angles(np.degrees(np.asarray(phi_rad))),
-                          j)
+                          j, figure=figure)

@@ -232,3 +232,64 @@ def test_the_status_screen_has_a_job_line_only_with_a_job() -> None:
                                      "(last: JOB: complete, 12 of 12 stops)")
     assert " job RUNNING 3/12" in status_line(loaded, 1.5)
     assert " job " not in status_line(none, 1.5)
+
+
+# --- the report -----------------------------------------------------------------------------
+def stop_records() -> str:
+    from bimppi_link.gcs.coverage import StopRecord, stops_csv
+
+    records = [StopRecord(s.index, s.pass_index, s.segment, s.angle_deg,
+                          job.position(s.angle_deg + 0.2), 0.2, 10.0 + s.index,
+                          f"camera image {s.index}") for s in job.stops(JOB.job)]
+    return stops_csv(records, JOB.job.dwell.tolerance_deg)
+
+
+def test_report_with_a_job_adds_its_coverage(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    from . import synthetic
+
+    log = synthetic.write(tmp_path / "samples-1.csv")  # one full turn in I
+    (tmp_path / "coverage.csv").write_text(stop_records())  # where the companion writes it
+    out = tmp_path / "report"
+    assert run("report", str(log), "--job", str(EXAMPLE), "--out", str(out)) == 0
+    printed = capsys.readouterr().out
+    for name in ("coverage.csv", "coverage.md", "coverage.png"):
+        assert (out / name).is_file() and f"coverage: {out / name}" in printed
+    md = (out / "coverage.md").read_text()
+    assert md.startswith("12 stops, 12 within ±1°")
+    assert "360° of 360° covered" in md
+    assert (out / "coverage.csv").read_text() == stop_records()
+    assert len((out / "coverage.png").read_bytes()) > 1000
+    assert len(__import__("json").loads((out / "metrics.json").read_text())["coverage"]) == 3
+
+
+def test_report_job_tables_without_plots_and_an_explicit_stops_file(tmp_path: Path) -> None:
+    from . import synthetic
+
+    log = synthetic.write(tmp_path / "samples-1.csv")
+    stops = tmp_path / "elsewhere.csv"
+    stops.write_text(stop_records())
+    out = tmp_path / "report"
+    assert run("report", str(log), "--job", str(EXAMPLE), "--stops", str(stops),
+               "--out", str(out), "--no-plots") == 0
+    assert sorted(p.name for p in out.iterdir()) == ["coverage.csv", "coverage.md",
+                                                     "metrics.json"]
+
+
+def test_report_job_errors_name_the_file(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from . import synthetic
+
+    log = synthetic.write(tmp_path / "samples-1.csv")
+    assert run("report", str(log), "--job", str(EXAMPLE), "--no-plots") == ExitCode.ERROR
+    assert f"--stops: no stop records at {tmp_path / 'coverage.csv'}" in \
+        capsys.readouterr().err
+    (tmp_path / "coverage.csv").write_text("stop,pass\n1,2\n")
+    assert run("report", str(log), "--job", str(EXAMPLE), "--no-plots") == ExitCode.ERROR
+    assert f"--stops: {tmp_path / 'coverage.csv'}: line 1: the header must be" in \
+        capsys.readouterr().err
+    (tmp_path / "coverage.csv").write_text(stop_records())
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("pipe: {diameter_m: 1.0}\n")
+    assert run("report", str(log), "--job", str(bad), "--no-plots") == ExitCode.ERROR
+    assert f"--job {bad}: pipe.diameter_m: must be in" in capsys.readouterr().err
