@@ -92,3 +92,41 @@ def test_clear_all_and_another_components_items(harness: Harness) -> None:
     assert gcs.conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True,
                                timeout=0.5) is None
     gcs.close()
+
+
+def test_items_that_are_no_valid_job_are_refused_by_their_key(harness: Harness) -> None:
+    """Items sent one by one as any station would: a stop off its segment is refused with
+    job.py's words, the key named as for a file; a lost item is asked for again."""
+    from bimppi_link.job_transfer import encode
+    from bimppi_link.protocol import JobItem
+
+    items = list(encode(job.load(EXAMPLE)))
+    first_stop = next(i for i, it in enumerate(items) if it.command == JobItem.STOP)
+    gcs = Gcs(harness.gcs_port)
+    gcs.conn.mav.mission_count_send(harness.sysid, COMPANION_COMPID, len(items),
+                                    MAV_MISSION_TYPE_MISSION)
+    texts: list[str] = []
+    answer = None
+    dropped_once = False
+    while answer is None:
+        m = gcs.conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK", "STATUSTEXT"],
+                                blocking=True, timeout=5.0)
+        assert m is not None, "the companion stopped answering"
+        if m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+        elif m.get_type() == "MISSION_ACK":
+            answer = m
+        elif m.seq == 2 and not dropped_once:
+            dropped_once = True  # "lose" item 2: the companion must ask for it again
+        else:
+            it = items[m.seq]
+            p1 = 100.0 if m.seq == first_stop else it.param1
+            gcs.conn.mav.mission_item_int_send(harness.sysid, COMPANION_COMPID, m.seq,
+                                               it.frame, it.command, 0, 0, p1, it.param2,
+                                               it.param3, it.param4, 0, 0, it.z,
+                                               MAV_MISSION_TYPE_MISSION)
+    gcs.close()
+    assert dropped_once
+    assert answer.type == MissionResult.INVALID
+    assert "".join(texts).startswith("JOB_LOAD refused: job.segments[1].stops_deg[0]: 100 deg "
+                                     "is not on the segment 80 -> 280 deg")
