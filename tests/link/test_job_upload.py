@@ -130,3 +130,97 @@ def test_items_that_are_no_valid_job_are_refused_by_their_key(harness: Harness) 
     assert answer.type == MissionResult.INVALID
     assert "".join(texts).startswith("JOB_LOAD refused: job.segments[1].stops_deg[0]: 100 deg "
                                      "is not on the segment 80 -> 280 deg")
+
+
+# --- the shell's decisions, without sockets ---------------------------------------------------
+class Wire:
+    """Stands in for a link: records what the JobLink sends on it."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[str, tuple[object, ...]]] = []
+        self.mav = self
+
+    def __getattr__(self, name: str) -> object:
+        if not name.endswith("_send"):
+            raise AttributeError(name)
+        return lambda *args: self.sent.append((name, args))
+
+
+class Msg:
+    def __init__(self, kind: str, src: int = 255, **fields: object) -> None:
+        self.kind, self.src = kind, src
+        self.target_system, self.target_component = 7, COMPANION_COMPID
+        self.mission_type = MAV_MISSION_TYPE_MISSION
+        self.__dict__.update(fields)
+
+    def get_type(self) -> str:
+        return self.kind
+
+    def get_srcSystem(self) -> int:  # noqa: N802 (pymavlink's name)
+        return self.src
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return 190
+
+
+class Loop:
+    def __init__(self, clear: object) -> None:
+        self.clear = clear
+
+    def clear_job(self) -> object:
+        return self.clear
+
+
+def shell(loop: object, gcs_sysid: int = 255) -> tuple[job_link.JobLink, Wire, list[str]]:
+    from bimppi_link.link.command_gate import CommandGate
+
+    wire, texts = Wire(), []
+    link = job_link.JobLink(loop, CommandGate(gcs_sysid, wire, None),  # type: ignore[arg-type]
+                            lambda _sev, text, _conn: texts.append(text))
+    return link, wire, texts
+
+
+def test_clear_all_is_the_loops_to_refuse() -> None:
+    from bimppi_link.events import Guard, deny
+
+    link, wire, texts = shell(Loop(deny(Guard.PLAN, "a job runs: abort it first")))
+    assert link.handle(Msg("MISSION_CLEAR_ALL"), wire, 7, 0.0)
+    assert wire.sent == [("mission_ack_send", (255, 190, MissionResult.DENIED,
+                                               MAV_MISSION_TYPE_MISSION))]
+    assert texts == ["JOB_CLEAR refused: plan: a job runs: abort it first"]
+    wire.sent.clear()
+    assert link.handle(Msg("MISSION_CLEAR_ALL", mission_type=1), wire, 7, 0.0)  # fence
+    assert wire.sent == [("mission_ack_send", (255, 190, MissionResult.UNSUPPORTED, 1))]
+
+
+def test_the_gate_refuses_a_start_but_stays_silent_to_items() -> None:
+    link, wire, texts = shell(Loop(None), gcs_sysid=200)
+    assert link.handle(Msg("MISSION_COUNT", count=3), wire, 7, 0.0)
+    assert wire.sent == [("mission_ack_send", (255, 190, MissionResult.DENIED,
+                                               MAV_MISSION_TYPE_MISSION))]
+    assert texts == ["JOB_LOAD refused: sysid: 255 is not the GCS (200)"]
+    wire.sent.clear()
+    assert link.handle(Msg("MISSION_ITEM_INT", seq=0), wire, 7, 0.0)
+    assert wire.sent == [] and not link.receiver.receiving
+    # Not addressed to the companion, or not a transfer message: not taken.
+    assert not link.handle(Msg("MISSION_COUNT", count=3, target_component=1), wire, 7, 0.0)
+    assert not link.handle(Msg("MISSION_REQUEST_LIST"), wire, 7, 0.0)
+
+
+def test_another_stations_items_are_not_this_transfers() -> None:
+    link, wire, _texts = shell(Loop(None), gcs_sysid=255)
+    link.handle(Msg("MISSION_COUNT", count=3), wire, 7, 0.0)
+    wire.sent.clear()
+    link.gate.gcs_sysid = 254  # as if both were admitted: only the uploading one counts
+    link.handle(Msg("MISSION_ITEM_INT", src=254, seq=0), wire, 7, 0.0)
+    assert wire.sent == [] and link.receiver.receiving
+
+
+def test_what_the_loops_answer_becomes() -> None:
+    from bimppi_link.events import ACCEPTED, Guard, busy, deny
+
+    assert job_link.mission_result(ACCEPTED) is MissionResult.ACCEPTED
+    assert job_link.mission_result(busy("a plan runs")) is MissionResult.DENIED
+    assert job_link.mission_result(deny(Guard.PLAN, "a job runs")) is MissionResult.DENIED
+    assert job_link.mission_result(deny(Guard.ENVELOPE, "segment 1 at 200 deg")) is \
+        MissionResult.INVALID
