@@ -34,6 +34,7 @@ answered with the same ACK.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import struct
@@ -69,8 +70,9 @@ def decimal(wire: float) -> float:
         return wire
     for digits in range(1, FLOAT32_DIGITS + 1):
         shortest = float(f"{wire:.{digits}g}")
-        if float32(shortest) == wire:
-            return shortest
+        with contextlib.suppress(OverflowError):  # rounded up past float32's largest
+            if float32(shortest) == wire:
+                return shortest
     return wire
 
 

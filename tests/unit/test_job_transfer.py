@@ -379,3 +379,9 @@ def test_an_upload_with_every_message_lost_names_the_step() -> None:
 @given(st.floats(allow_nan=False, allow_infinity=False, width=32))
 def test_decimal_is_the_same_float32(wire: float) -> None:
     assert float32(decimal(wire)) == wire
+
+
+def test_decimal_near_float32s_largest() -> None:
+    largest = float32(3.4028234663852886e38)
+    assert decimal(largest) == 3.4028235e38 and float32(decimal(largest)) == largest
+    assert float32(decimal(3.4025001647762064e38)) == 3.4025001647762064e38
