@@ -48,6 +48,7 @@ MISSION_MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_CLEAR_ALL")
 # its refusal path work end to end. This block is the only place that knows; it goes when
 # the loop has both.
 JOBS_NOT_FLOWN = "jobs not yet flown by this companion"
+CANNOT_CLEAR = "this companion cannot clear a job by MISSION_CLEAR_ALL: abort it"
 
 
 def _jobs_not_flown(_loop: InspectionLoop, _job: Any) -> Decision:
@@ -55,12 +56,25 @@ def _jobs_not_flown(_loop: InspectionLoop, _job: Any) -> Decision:
 
 
 def _nothing_to_clear(_loop: InspectionLoop) -> Decision:
-    return ACCEPTED  # no job is ever loaded
+    return ACCEPTED  # the stand-in load_job never keeps a job
 
 
-for _name, _stand_in in (("load_job", _jobs_not_flown), ("clear_job", _nothing_to_clear)):
-    if not hasattr(InspectionLoop, _name):
-        setattr(InspectionLoop, _name, _stand_in)
+def _cannot_clear(_loop: InspectionLoop) -> Decision:
+    return deny(Guard.STATE, CANNOT_CLEAR)  # a loop that keeps jobs must say whether it may
+
+
+def install_stand_ins(loop_class: type) -> None:
+    """Give `loop_class` the job methods it lacks (a clear that says yes only where the
+    stand-in load keeps nothing)."""
+    if not hasattr(loop_class, "load_job"):
+        loop_class.load_job = _jobs_not_flown  # type: ignore[attr-defined]
+        if not hasattr(loop_class, "clear_job"):
+            loop_class.clear_job = _nothing_to_clear  # type: ignore[attr-defined]
+    elif not hasattr(loop_class, "clear_job"):
+        loop_class.clear_job = _cannot_clear  # type: ignore[attr-defined]
+
+
+install_stand_ins(InspectionLoop)
 # --- end of the stand-in -------------------------------------------------------------------
 
 

@@ -224,3 +224,25 @@ def test_what_the_loops_answer_becomes() -> None:
     assert job_link.mission_result(deny(Guard.PLAN, "a job runs")) is MissionResult.DENIED
     assert job_link.mission_result(deny(Guard.ENVELOPE, "segment 1 at 200 deg")) is \
         MissionResult.INVALID
+
+
+def test_the_stand_ins_fill_only_what_the_loop_lacks() -> None:
+    class Bare:
+        pass
+
+    class Keeps:
+        def load_job(self, _job: object) -> object:
+            return "kept"
+
+    class Both(Keeps):
+        def clear_job(self) -> object:
+            return "cleared"
+
+    for cls in (Bare, Keeps, Both):
+        job_link.install_stand_ins(cls)
+    assert Bare().load_job(None).why == job_link.JOBS_NOT_FLOWN  # type: ignore[attr-defined]
+    assert Bare().clear_job().accepted  # type: ignore[attr-defined]  # nothing is ever kept
+    assert Keeps().load_job(None) == "kept"
+    # A loop that keeps jobs but cannot clear them: no ACCEPTED for a job still there.
+    assert Keeps().clear_job().why == job_link.CANNOT_CLEAR  # type: ignore[attr-defined]
+    assert Both().clear_job() == "cleared"
