@@ -246,3 +246,19 @@ def test_the_stand_ins_fill_only_what_the_loop_lacks() -> None:
     # A loop that keeps jobs but cannot clear them: no ACCEPTED for a job still there.
     assert Keeps().clear_job().why == job_link.CANNOT_CLEAR  # type: ignore[attr-defined]
     assert Both().clear_job() == "cleared"
+
+
+def test_bimppi_gcs_job_load_against_a_real_node_that_accepts(
+        harness: Harness, capsys: pytest.CaptureFixture[str]) -> None:
+    """The command line through the real node's shell, with a loop that takes the job (the
+    acceptance path: MISSION_ACK ACCEPTED, exit 0)."""
+    from bimppi_link.cli import main
+    from bimppi_link.events import ACCEPTED
+
+    taken: list[job.JobFile] = []
+    harness.node.loop.load_job = lambda j: taken.append(j) or ACCEPTED  # type: ignore
+    url = f"udpout:127.0.0.1:{harness.gcs_port}"
+    assert main(["gcs", "job", "load", str(EXAMPLE), "--url", url]) == ExitCode.ACCEPTED
+    assert "job load 'two supports, twelve stops' (12 stops): ACCEPTED" in \
+        capsys.readouterr().out
+    assert len(taken) == 1 and taken[0].job == job.load(EXAMPLE).job
