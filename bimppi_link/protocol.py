@@ -322,7 +322,7 @@ class JobItem(IntEnum):
 
 
 class JobState(IntEnum):
-    """The companion's job state, reported as CompanionValue.JOB_STATE."""
+    """The companion's job state, reported as JobValue.STATE."""
 
     NONE = 0
     LOADED = 1

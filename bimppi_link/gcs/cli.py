@@ -398,6 +398,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from ..sim.plots import PlotUnavailableError, require_matplotlib
     from .report import (
         LogError,
         compute_metrics,
@@ -417,8 +418,6 @@ def cmd_report(args: argparse.Namespace) -> int:
     except LogError as exc:
         _err(str(exc))
         return ExitCode.ERROR
-    from ..sim.plots import PlotUnavailableError, require_matplotlib
-
     metrics = compute_metrics(samples, tlog)
     out_dir = Path(args.out) if args.out else log.with_name(log.stem + "-report")
     figures: list[str] = []
