@@ -14,6 +14,7 @@ from typing import Any
 
 from ..protocol import DEFAULT_GCS_SYSID, INSPECTION_PLANS, PLAN_NAMES
 from .commands import (
+    JOB_ACTIONS,
     ArgumentError,
     Command,
     ExitCode,
@@ -22,6 +23,7 @@ from .commands import (
     disarm_command,
     goto_command,
     home_command,
+    job_command,
     mode_command,
     parse_direction,
     parse_plan_kind,
@@ -144,6 +146,29 @@ def register(subparsers: Any) -> None:
         _ack_options(d)
         d.set_defaults(func=cmd_arm if verb == "arm" else cmd_disarm)
 
+    j = sub.add_parser("job", help="inspection jobs: load FILE, start, pause, resume, abort, "
+                                   "status (docs/jobs.md)")
+    jobs = j.add_subparsers(dest="job_action", metavar="ACTION")
+    jobs.required = True
+    jl = jobs.add_parser("load", help="check a job file and upload it to the companion "
+                                      "(the MAVLink mission protocol); it checks it again")
+    jl.add_argument("file", metavar="FILE")
+    _connection_options(jl)
+    jl.set_defaults(func=cmd_job_load)
+    for action, what in zip(JOB_ACTIONS, ("fly the loaded job", "pause the job: hold where "
+                                          "it is", "resume a paused job",
+                                          "abort the job: hold where it is"), strict=True):
+        ja = jobs.add_parser(action, help=what)
+        _connection_options(ja)
+        _ack_options(ja)
+        ja.set_defaults(func=cmd_job_control)
+    js = jobs.add_parser("status", help="the job's state, stops done, angle covered and "
+                                        "the companion's job reports")
+    _connection_options(js)
+    js.add_argument("--duration", type=_positive, default=2.0, metavar="S",
+                    help="listen this long before printing (default %(default)s)")
+    js.set_defaults(func=cmd_job_status)
+
     w = sub.add_parser("watch", help="live roll vs reference (plot, or terminal view)")
     _connection_options(w)
     w.add_argument("--terminal", action="store_true",
@@ -165,7 +190,14 @@ def register(subparsers: Any) -> None:
     r.add_argument("--out", metavar="DIR", default=None,
                    help="folder for the figures and metrics.json (default: LOG-report/)")
     r.add_argument("--json", action="store_true", help="print the metrics as JSON")
-    r.add_argument("--no-plots", action="store_true", help="metrics only")
+    r.add_argument("--no-plots", action="store_true",
+                   help="metrics only (with --job, its tables without the figure)")
+    r.add_argument("--job", metavar="FILE", default=None,
+                   help="the job file flown: adds its coverage polar plot and stop tables "
+                        "(coverage.png, coverage.csv, coverage.md; docs/jobs.md)")
+    r.add_argument("--stops", metavar="CSV", default=None,
+                   help=f"with --job: the companion's stop records (default: {STOPS_FILE} "
+                        "in LOG's folder, where the companion writes them)")
     r.add_argument("--config", metavar="FILE", default=None,
                    help="vehicle configuration, to label PWM outputs by paper motor "
                         "(default: the shipped paper vehicle)")
@@ -200,20 +232,27 @@ def _open(args: argparse.Namespace) -> Any:
     return conn
 
 
-def _send(args: argparse.Namespace, build: Any) -> int:
+def _opened(args: argparse.Namespace) -> Any:
+    """The connection, or the exit code of why it cannot be opened (said on stderr)."""
     try:
-        command: Command = build()
-    except ArgumentError as exc:
-        _err(str(exc))
-        return ExitCode.USAGE
-    try:
-        conn = _open(args)
+        return _open(args)
     except SigningKeyError as exc:
         _err(str(exc))
         return ExitCode.USAGE
     except OSError as exc:  # a link that cannot be opened (the message names it)
         _err(str(exc))
         return ExitCode.ERROR
+
+
+def _send(args: argparse.Namespace, build: Any) -> int:
+    try:
+        command: Command = build()
+    except ArgumentError as exc:
+        _err(str(exc))
+        return ExitCode.USAGE
+    conn = _opened(args)
+    if isinstance(conn, ExitCode):
+        return conn
     with conn:
         if conn.wait_companion(args.wait, compid=command.target_compid) is None:
             _err(f"no HEARTBEAT from the {command.target_name} (compid "
@@ -244,6 +283,52 @@ def cmd_home(args: argparse.Namespace) -> int:
 
 def cmd_abort(args: argparse.Namespace) -> int:
     return _send(args, abort_command)
+
+
+def cmd_job_control(args: argparse.Namespace) -> int:
+    return _send(args, lambda: job_command(args.job_action))
+
+
+def cmd_job_load(args: argparse.Namespace) -> int:
+    from .. import job as job_file
+    from ..schema import ConfigError
+
+    try:
+        job = job_file.load(args.file)
+    except ConfigError as exc:
+        _err(f"job {args.file}: {exc}")
+        return ExitCode.USAGE
+    conn = _opened(args)
+    if isinstance(conn, ExitCode):
+        return conn
+    with conn:
+        if conn.wait_companion(args.wait) is None:
+            _err(f"no HEARTBEAT from the companion on {args.url} within {args.wait:g} s")
+            return ExitCode.NO_COMPANION
+        verdict = conn.run_upload(job)
+    print(verdict.summary,
+          file=sys.stdout if verdict.exit_code == ExitCode.ACCEPTED else sys.stderr)
+    return verdict.exit_code
+
+
+def cmd_job_status(args: argparse.Namespace) -> int:
+    from .status import StatusModel, job_lines
+
+    conn = _opened(args)
+    if isinstance(conn, ExitCode):
+        return conn
+    model = StatusModel(args.target_system)
+    with conn:
+        end = conn.clock() + args.duration
+        while (left := end - conn.clock()) > 0:
+            msg = conn.recv(left)
+            if msg is not None:
+                model.feed(msg, conn.clock())
+    if model.status.companion_last_hb is None:
+        _err(f"no HEARTBEAT from the companion on {args.url} within {args.duration:g} s")
+        return ExitCode.NO_COMPANION
+    print("\n".join(job_lines(model.status)))
+    return ExitCode.ACCEPTED
 
 
 def cmd_arm(args: argparse.Namespace) -> int:
@@ -313,6 +398,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from ..sim.plots import PlotUnavailableError, require_matplotlib
     from .report import (
         LogError,
         compute_metrics,
@@ -337,16 +423,30 @@ def cmd_report(args: argparse.Namespace) -> int:
     figures: list[str] = []
     warnings: list[str] = []
     if not args.no_plots:
-        from .plots import PlotUnavailableError, write_figures
+        from .plots import write_figures
 
         try:
             figures = [str(p) for p in write_figures(samples, out_dir,
                                                      _motor_outputs(args.config))]
         except PlotUnavailableError as exc:
             warnings.append(f"no figures: {exc}")
+    coverage: list[str] = []
+    if args.job:
+        figure = not args.no_plots
+        if figure:
+            try:
+                require_matplotlib()
+            except PlotUnavailableError as exc:
+                warnings.append(f"no coverage figure: {exc}")
+                figure = False
+        try:
+            coverage = _job_coverage(args, log, samples, out_dir, figure)
+        except JobReportError as exc:
+            _err(str(exc))
+            return ExitCode.ERROR
     out_dir.mkdir(parents=True, exist_ok=True)
     doc = to_json_ready(metrics, {"log": str(log), "tlog_path": str(tlog_path) if tlog else None,
-                                  "figures": figures})
+                                  "figures": figures, "coverage": coverage})
     (out_dir / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     for w in warnings:
         _err(w)
@@ -356,8 +456,39 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(render_table(metrics_table(metrics)))
         for f in figures:
             print(f"figure: {f}")
+        for f in coverage:
+            print(f"coverage: {f}")
         print(f"metrics: {out_dir / 'metrics.json'}")
     return ExitCode.ACCEPTED
+
+
+STOPS_FILE = "coverage.csv"  # the companion's stop records, in its log folder
+
+
+class JobReportError(ValueError):
+    """--job or --stops cannot be read; the message names the file and why."""
+
+
+def _job_coverage(args: argparse.Namespace, log: Path, samples: Any, out_dir: Path,
+                  figure: bool) -> list[str]:
+    """The job's coverage files from its file, the stop records and the logged angle of
+    the inspection rows (the job is flown in I)."""
+    from ..schema import ConfigError
+    from .coverage import CoverageDataError
+    from .coverage_plot import job_report
+    from .report import inspect_mask
+
+    stops = Path(args.stops) if args.stops else log.with_name(STOPS_FILE)
+    if not stops.is_file():
+        raise JobReportError(f"--stops: no stop records at {stops} (the companion writes "
+                             f"{STOPS_FILE} into its log folder while it flies a job)")
+    phi = samples["phi_rad"][inspect_mask(samples)]
+    try:
+        return [str(p) for p in job_report(out_dir, args.job, stops, phi, figure=figure)]
+    except ConfigError as exc:
+        raise JobReportError(f"--job {args.job}: {exc}") from None
+    except (CoverageDataError, OSError) as exc:
+        raise JobReportError(f"--stops: {exc}") from None
 
 
 def _motor_outputs(config: str | None) -> tuple[int, ...] | None:
