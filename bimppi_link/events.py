@@ -16,6 +16,7 @@ from .protocol import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_TEMPORA
 
 if TYPE_CHECKING:  # plans.py raises with a Guard: only the annotations need these
     from .angle import Verdict
+    from .gcs.coverage import StopRecord
     from .plans import Plan
     from .supervisor import Escalation
 
@@ -48,6 +49,10 @@ class Guard(StrEnum):
     ENVELOPE = "envelope"  # the motors cannot fly the plan's profile at some angle
     AUTOPILOT = "autopilot"
     CONTRACT = "contract"
+    # jobs (docs/jobs.md): the checks of job_plan.check_job, and the job's own state
+    KEEP_OUT = "keep-out"  # a move enters a keep-out sector (or its clearance)
+    HOLD = "hold"  # a stop the controller cannot hold against gravity
+    JOB = "job"  # no job loaded, a job runs (a load is refused while it does), bad control
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,7 +143,32 @@ class ResetController:
     start: StartTorque
 
 
-MachineEvent = CommandMode | Say | PersistPlan | ResetController
+@dataclass(frozen=True, slots=True)
+class TriggerPayload:
+    """A job's dwell stop is held: trigger the payload (camera, relay or servo) for `stop`;
+    `sequence` numbers the capture (MAV_CMD_IMAGE_START_CAPTURE param4)."""
+
+    stop: int
+    sequence: int
+
+
+@dataclass(frozen=True, slots=True)
+class StopRecorded:
+    """A job's stop is done: its record (the payload answered, or did not in time), to be
+    appended to the stops CSV. `done` of `total` stops are done now."""
+
+    record: StopRecord
+    done: int
+    total: int
+
+
+@dataclass(frozen=True, slots=True)
+class PersistJob:
+    """The job, its state or its stops done changed: rewrite the resume file."""
+
+
+MachineEvent = CommandMode | Say | PersistPlan | ResetController | TriggerPayload \
+    | StopRecorded | PersistJob
 
 
 # --- events of the inspection loop (beside the machine's) ---------------------------------

@@ -49,6 +49,11 @@ MAV_CMD_IMAGE_START_CAPTURE = 2000  # to CAMERA_COMPID: param3 images, param4 se
 MAV_CMD_PLAN_START = 31010  # MAV_CMD_USER_1
 MAV_CMD_PLAN_ABORT = 31011  # MAV_CMD_USER_2
 MAV_CMD_PLAN_GOTO = 31012  # MAV_CMD_USER_3: go to an angle from anywhere on the pipe (v2)
+MAV_CMD_JOB_START = 31013  # MAV_CMD_USER_4: fly the loaded job (docs/jobs.md); no params
+MAV_CMD_JOB_CONTROL = 31014  # MAV_CMD_USER_5: param1 a JobControl
+MAV_CMD_DO_SET_RELAY = 181  # a job's relay payload, to the autopilot: param1 relay, param2 on/off
+MAV_CMD_DO_SET_SERVO = 183  # a job's servo payload, to the autopilot: param1 servo, param2 PWM
+MSG_CAMERA_IMAGE_CAPTURED = 263
 
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_TEMPORARILY_REJECTED = 1
@@ -350,7 +355,31 @@ class CompanionValue(StrEnum):
     REF = "LNK_REF"  # rad, the reference
     PHI = "LNK_PHI"  # rad, the angle
     TAU = "LNK_TAU"  # N m, the roll torque
+    # a job's progress, once a second beside the statistics (docs/jobs.md)
+    JOB_STATE = "LNK_JSTATE"  # a JobState
+    JOB_DONE = "LNK_JDONE"  # stops done
+    JOB_STOPS = "LNK_JSTOPS"  # stops in the job
+    JOB_COVERED = "LNK_JCOV"  # deg of the pipe the job's moves have swept so far
 # (+ COMPANION_VALUE_PREFIX + accounting.InputCounts.named_values: datagrams dropped)
+
+
+class JobState(IntEnum):
+    """JobValue.STATE: where the companion's job is."""
+
+    NONE = 0
+    LOADED = 1
+    RUNNING = 2
+    PAUSED = 3
+    DONE = 4
+    ABORTED = 5
+
+
+class JobControl(IntEnum):
+    """MAV_CMD_JOB_CONTROL param1."""
+
+    PAUSE = 0
+    RESUME = 1
+    ABORT = 2
 
 
 class EstimateValue(StrEnum):
