@@ -36,13 +36,18 @@ from .events import (
     CommandMode,
     Decision,
     Escalated,
+    Guard,
     LoopEvent,
     ResetController,
     SampleRefused,
     SamplesValidAgain,
     Say,
     StartTorque,
+    deny,
 )
+from .job import JobFile
+from .job_plan import JobRefusedError, check_job, hold_limit, model_for_pipe
+from .job_runner import ACTIVE, JobRunner
 from .modes import SUPERVISED_STATES, ModeManager, Setpoint, State, Telemetry, params_from
 from .pipeline import InspectionOutput, InspectionPipeline
 from .plans import Plan
@@ -52,6 +57,8 @@ from .protocol import (
     CONTROL_SLOT_PHI_REF,
     CONTROL_SLOT_TORQUE,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_JOB_CONTROL,
+    MAV_CMD_JOB_START,
     MAV_CMD_PLAN_ABORT,
     MAV_CMD_PLAN_GOTO,
     MAV_CMD_PLAN_START,
@@ -64,8 +71,10 @@ from .protocol import (
     TEXT_STREAM_RESUMED,
     CopterMode,
     EchoState,
+    JobState,
     echo_contract_version,
 )
+from .schema import ConfigError
 from .supervisor import Escalation, Supervisor
 from .tracking import TrackingCore
 
@@ -120,6 +129,17 @@ class Step:
 
 
 @dataclass(frozen=True, slots=True)
+class SavedJob:
+    """A job as a restarted companion takes it over: the job, its stops done (in the order
+    done) and where it was (LOADED, RUNNING or PAUSED; the reason of a pause)."""
+
+    job: JobFile
+    done: tuple[int, ...]
+    state: JobState
+    why: str = ""
+
+
+@dataclass(frozen=True, slots=True)
 class ResumeState:
     """What a restarted companion needs to take over a running inspection (persistence is
     the shell's; the file also carries the wall time it was written)."""
@@ -129,6 +149,7 @@ class ResumeState:
     phi: float | None  # rad, unwrapped
     streaming: bool
     plan: Plan | None
+    job: SavedJob | None = None
 
 
 class InspectionLoop:
@@ -137,7 +158,8 @@ class InspectionLoop:
     def __init__(self, pipeline: InspectionPipeline, machine: ModeManager,
                  angle: AngleTracker, supervisor: Supervisor,
                  delay_estimator: LoopDelayEstimator, period_s: float,
-                 adaptation: Adaptation | None = None) -> None:
+                 adaptation: Adaptation | None = None, *, cfg: Config,
+                 payload_timeout_s: float = 5.0) -> None:
         self.core = TrackingCore(pipeline, angle)  # shared with the offline simulation
         # On-line identification (adaptation.py): its controller is the pipeline's.
         self.adaptation = adaptation
@@ -154,6 +176,9 @@ class InspectionLoop:
         self._saved: ResumeState | None = None
         self._pending_mode: int | None = None  # the DO_SET_MODE awaiting its ACK
         self._last_autopilot_text = ""
+        self.cfg = cfg  # jobs are checked against its vehicle on the job's pipe
+        self.payload_timeout_s = payload_timeout_s
+        self._job_running_saved = False  # the saved job was running: an adopt continues it
 
     @classmethod
     def build(cls, cfg: Config, settings: Any, controller_kind: str | None = None
@@ -177,7 +202,8 @@ class InspectionLoop:
                    Supervisor(settings.supervisor_limits(
                        machine.p.hold_gap_s, cfg.inspection.tracking_bound_deg)),
                    LoopDelayEstimator(max_delay_s=ds.max_delay_s),
-                   1.0 / settings.streams.attitude_hz, adaptation)
+                   1.0 / settings.streams.attitude_hz, adaptation, cfg=cfg,
+                   payload_timeout_s=settings.payload.timeout_s)
 
     @property
     def pipeline(self) -> InspectionPipeline:
@@ -392,25 +418,67 @@ class InspectionLoop:
             decision = machine.request_abort(tel)
         elif command == MAV_CMD_PLAN_GOTO:
             decision = machine.request_goto(p1, p2, p3, tel)
+        elif command == MAV_CMD_JOB_START:
+            decision = machine.request_job_start(tel)
+        elif command == MAV_CMD_JOB_CONTROL:
+            decision = machine.request_job_control(p1, tel)
         else:
             return None, []
         if decision.accepted:
             self.supervisor.clear()  # the operator's command starts a new episode
         return decision, self._collect([])
 
+    # --- jobs ------------------------------------------------------------------------------
+    def load_job(self, job: JobFile) -> Decision:
+        """Check `job` (job_plan.check_job: keep-out with the plan tracking bound as the
+        clearance, the envelope at the contact push I flies with, the hold limit) and load
+        it to fly next. Refused with the first reason, naming the segment and the angle
+        (guard keep-out, envelope or hold), or, while a job runs, with guard job. Its events
+        (the STATUSTEXT, the resume file) go out with the next sample's."""
+        cfg, machine = self.cfg, self.machine
+        try:
+            check_job(job, model_for_pipe(cfg, job), machine.p.contact_push_n,
+                      machine.p.plan_accel, clearance_deg=cfg.inspection.tracking_bound_deg,
+                      hold_limit_nm=hold_limit(cfg))
+        except JobRefusedError as exc:
+            return deny(Guard(exc.check), str(exc).split(": ", 1)[1])
+        except ConfigError as exc:  # a job this vehicle cannot be placed on (its gear)
+            return deny(Guard.JOB, str(exc))
+        return machine.request_job_load(JobRunner(job, (), self.payload_timeout_s))
+
+    def payload_answer(self, stop: int, answer: str) -> list[LoopEvent]:
+        """The payload answered the trigger of `stop` (the shell matched it), or did not:
+        the stop is recorded with `answer`."""
+        self.machine.job_payload(stop, answer, self.tel)
+        return self._collect([])
+
     # --- resume after a companion restart -----------------------------------------------
     def resume_from(self, saved: ResumeState | None) -> None:
-        """The state a previous run of the companion left (None: none, or too old)."""
+        """The state a previous run of the companion left (None: none, or too old). A saved
+        job is restored at once (loaded, or paused when it was running: an adopt of the
+        vehicle in INSPECT continues it)."""
         self._saved = saved
+        if saved is None or saved.job is None:
+            return
+        sj = saved.job
+        runner = JobRunner(sj.job, sj.done, self.payload_timeout_s)
+        if sj.state in ACTIVE:
+            runner.refuse(sj.why or "the companion restarted")
+        self.machine.job = runner
+        self._job_running_saved = sj.state is JobState.RUNNING
 
     def resume_state(self, plan: Plan | None = None, keep_plan: bool = True) -> ResumeState:
-        """What to persist now: the running plan (keep_plan), or `plan`."""
+        """What to persist now: the running plan (keep_plan), or `plan`; the job."""
         m = self.machine
         if keep_plan:
             plan = m.plan if m.state is State.PLAN else None
         phi = self.tel.phi
+        runner = m.job
+        job = None
+        if runner is not None and runner.state in (JobState.LOADED, *ACTIVE):
+            job = SavedJob(runner.job, tuple(runner.done), runner.state, runner.why)
         return ResumeState(self.sysid, self.last_boot_ms, phi if math.isfinite(phi) else None,
-                           m.streaming, plan)
+                           m.streaming, plan, job)
 
     def _prepare_adopt(self, boot_ms: int) -> None:
         """First sample with the autopilot found in INSPECT: resume from the saved state if
@@ -418,12 +486,14 @@ class InspectionLoop:
         self._adopt_pending = False
         saved, self._saved = self._saved, None
         plan = None
+        job = False
         if saved is not None and saved.sysid == self.sysid and saved.boot_ms is not None \
                 and saved.boot_ms <= boot_ms:
             if saved.phi is not None:
                 self.angle.resume_at(saved.phi)
             plan = saved.plan
-        self.machine.adopt(plan)
+            job, self._job_running_saved = self._job_running_saved, False
+        self.machine.adopt(plan, job)
 
     # --- between the cores --------------------------------------------------------------
     def _escalate(self, escalation: Escalation | None, events: list[LoopEvent]) -> None:

@@ -157,6 +157,14 @@ class JobRunner:
                                                      f"{math.degrees(phi):.1f} deg{at}")]
         return out
 
+    def refuse(self, why: str) -> list[MachineEvent]:
+        """It cannot go on from here (a resume after a restart was refused): paused, with
+        the reason."""
+        self.state = JobState.PAUSED
+        self.paused_by_supervisor = False
+        self.why = why
+        return [PersistJob(), Say(MAV_SEVERITY_WARNING, f"JOB: paused ({why})")]
+
     def restart(self, phi: float, t: float) -> None:
         """Continue the current step from the angle `phi` at t, without a jump (after a
         resume or the autopilot's HOLD); a paused job's reference holds `phi`."""

@@ -16,12 +16,16 @@ States:
     RAMP_IN  autopilot in INSPECT; push ramps hand-over -> contact (2)
     I        in contact, reference holding                         (2)
     PLAN     in contact, reference ramping (an inspection plan)    (2)
+    JOB      in contact, flying a job (job_runner.py)              (2)
     RAMP_OUT push ramps contact -> hand-over                       (2)
     EXIT     hand-over push, waiting for the autopilot's N or R    (2)
     STOPPED  stream stopped on purpose (supervisor): autopilot HOLDs (2)
 
 A running plan may be paused by the supervisor (`paused`): the reference holds the angle
-and the plan continues from there once the supervisor says the loop is healthy again.
+and the plan continues from there once the supervisor says the loop is healthy again. A
+job (docs/jobs.md) is loaded in any state, started from I like a plan (the same guards),
+and flown in JOB by its JobRunner, which the operator and the supervisor pause, resume and
+abort; a paused job keeps JOB (the reference holds), a finished or aborted one returns to I.
 
 The hand-over push is what the autopilot applies on either side of INSPECT: 0 in N (landed
 on the pipe top, gravity holds the vehicle on), the RC collective in R (it holds the vehicle
@@ -47,6 +51,7 @@ from .events import (
     Decision,
     Guard,
     MachineEvent,
+    PersistJob,
     PersistPlan,
     ResetController,
     Say,
@@ -54,6 +59,8 @@ from .events import (
     busy,
     deny,
 )
+from .job_plan import JobRefusedError, resume
+from .job_runner import JobRunner
 from .plans import (
     BOTTOM,
     TOP,
@@ -77,6 +84,8 @@ from .protocol import (
     MAV_SEVERITY_WARNING,
     PLAN_NAMES,
     CopterMode,
+    JobControl,
+    JobState,
     Regime,
     hold_pwm,
     pwm_from_control,
@@ -92,15 +101,19 @@ class State(Enum):
     RAMP_IN = "I-RAMP"
     I = "I"  # noqa: E741
     PLAN = "I-PLAN"
+    JOB = "I-JOB"
     RAMP_OUT = "I-UNRAMP"
     EXIT = "EXIT"
     STOPPED = "I-STOPPED"
 
 
-STREAMING_STATES = frozenset({State.ENTER, State.RAMP_IN, State.I, State.PLAN,
+STREAMING_STATES = frozenset({State.ENTER, State.RAMP_IN, State.I, State.PLAN, State.JOB,
                               State.RAMP_OUT, State.EXIT})
 # The vehicle is pressed on the pipe by our frames: what the supervisor watches.
-SUPERVISED_STATES = frozenset({State.RAMP_IN, State.I, State.PLAN, State.RAMP_OUT})
+SUPERVISED_STATES = frozenset({State.RAMP_IN, State.I, State.PLAN, State.JOB,
+                               State.RAMP_OUT})
+# In contact, holding or moving on a reference of ours: the push is the ramp's.
+CONTACT_STATES = frozenset({State.RAMP_IN, State.RAMP_OUT, State.I, State.PLAN, State.JOB})
 BUSY_STATES = frozenset({State.ENTER, State.RAMP_IN, State.RAMP_OUT, State.EXIT})
 REGIME_OF_STATE = {State.N: Regime.N, State.R: Regime.R}
 
@@ -156,9 +169,11 @@ class Telemetry:
 @dataclass(frozen=True, slots=True)
 class Adoption:
     """The autopilot was found in INSPECT (the companion restarted): resume at the next
-    sample, continuing `plan` or (None) holding where the vehicle is."""
+    sample, continuing `plan`, or the machine's job (`job`: it was running; the machine
+    holds it restored, paused, with its stops done), or holding where the vehicle is."""
 
     plan: Plan | None
+    job: bool = False
 
 
 class Setpoint(NamedTuple):
@@ -238,6 +253,7 @@ class ModeManager:
         self.events: list[MachineEvent] = []
         self.reference = Reference.hold(0.0)
         self.plan: Plan | None = None  # the running (or last) plan
+        self.job: JobRunner | None = None  # the loaded, running, paused or last job
         self.plan_completed = False
         self.ramp = Ramp(0.0, 0.0, 0.0, 0.0)
         self.target = Regime.N  # where EXIT/RAMP_OUT is heading; where ENTER came from
@@ -294,7 +310,7 @@ class ModeManager:
         return min(max(hold, self.weight_holding_push(tel.phi)), cap)
 
     def push(self, t: float) -> float:
-        if self.state in (State.RAMP_IN, State.RAMP_OUT, State.I, State.PLAN):
+        if self.state in CONTACT_STATES:
             return self.ramp.value(t)
         if self.state in (State.ENTER, State.EXIT):
             return self.ramp.end
@@ -435,7 +451,9 @@ class ModeManager:
                 return deny(Guard.ROUTE, f"{self.regime.name} -> {want.name} goes through I "
                                       "(land on the pipe first)")
             return self._enter(tel)
-        # In I or PLAN, leaving toward N or R.
+        # In I, PLAN or JOB, leaving toward N or R.
+        if self.state is State.JOB:
+            return deny(Guard.JOB, "job running (abort it first)")
         if self.state is State.PLAN:
             return deny(Guard.PLAN, f"plan {self.plan.name if self.plan else ''} running "
                                  "(abort it first)")
@@ -494,6 +512,8 @@ class ModeManager:
         """MAV_CMD_USER_1: param1 kind, param2 rate (deg/s), param3 direction."""
         if self.state is State.PLAN:
             return busy(f"plan {self.plan.name if self.plan else ''} running")
+        if self.state is State.JOB:
+            return busy("job running")
         if self.state in BUSY_STATES:
             return busy(f"transition in progress ({self.state.value})")
         if self.state is State.STOPPED:
@@ -522,6 +542,8 @@ class ModeManager:
         (it resumes the stream): the way home after an abort."""
         if self.state in BUSY_STATES:
             return busy(f"transition in progress ({self.state.value})")
+        if self.state is State.JOB:
+            return busy("job running (pause or abort it first)")
         if self.state not in (State.I, State.PLAN, State.STOPPED):
             return deny(Guard.STATE, f"goto runs in I; node is in {self.regime.name}")
         try:
@@ -552,6 +574,9 @@ class ModeManager:
         """MAV_CMD_USER_2: hold the current angle."""
         if self.state in (State.I, State.STOPPED):
             return ACCEPTED  # nothing running: already holding (or the autopilot is)
+        if self.state is State.JOB:
+            self._abort_job(tel, "aborted by PLAN_ABORT")
+            return ACCEPTED
         if self.state is not State.PLAN:
             return deny(Guard.PLAN, "no plan running")
         self._abort(tel, "aborted")
@@ -579,6 +604,7 @@ class ModeManager:
     def _safe_stop(self, tel: Telemetry) -> None:
         if self.state is State.PLAN:
             self.events.append(PersistPlan(None))
+        self._pause_job_for(tel, f"stream stopped: {self._why()}")
         self.state = State.STOPPED
         self.paused = False
         self.plan_completed = False
@@ -613,10 +639,11 @@ class ModeManager:
             handler(self, tel)
 
     # --- inputs from the autopilot ----------------------------------------------------------
-    def adopt(self, plan: Plan | None) -> None:
+    def adopt(self, plan: Plan | None, job: bool = False) -> None:
         """Found the autopilot already in INSPECT (node restarted): resume at the next sample,
-        continuing `plan` (from the saved state) or holding where the vehicle is."""
-        self._adopt = Adoption(plan)
+        continuing `plan` or the restored job (`job`, from the saved state) or holding where
+        the vehicle is."""
+        self._adopt = Adoption(plan, job)
 
     def autopilot(self, tel: Telemetry) -> None:
         """The autopilot's mode or armed flag (HEARTBEAT) may have changed."""
@@ -656,6 +683,7 @@ class ModeManager:
 
     def _fall_back(self, tel: Telemetry, why: str) -> None:
         was_plan = self.state is State.PLAN
+        self._pause_job_for(tel, why)
         mode = tel.mode if tel.mode is not None else 0
         self.state = State.R if regime_of_mode(mode) is Regime.R else State.N
         self.paused = False
@@ -849,9 +877,12 @@ class ModeManager:
         # possibly of the other sign. Restart from what holds the vehicle where it is now;
         # the integrator then only has to remove the model's error.
         self.events.append(ResetController(StartTorque.HOLD_ANGLE))
-        if self.state in (State.I, State.PLAN, State.RAMP_IN):
+        if self.state in (State.I, State.PLAN, State.JOB, State.RAMP_IN):
             self.ramp = Ramp(hold, self.p.contact_push_n, t, self.p.ramp_s)
-            if self.state is State.PLAN:
+            if self.state is State.JOB and self.job is not None:
+                self.job.restart(tel.phi, t)  # the job's current step, from here
+                self.reference = self.job.reference
+            elif self.state is State.PLAN:
                 self.paused = False
                 self.reference = self._plan_reference(self.plan, tel.phi, t) \
                     if self.plan is not None else Reference.hold(tel.phi, t)
@@ -886,6 +917,11 @@ class ModeManager:
                          self.p.contact_push_n, t, self.p.ramp_s)
         self.events.append(ResetController(StartTorque.HOLD_ANGLE))  # adopted anywhere on the pipe
         self.paused = False
+        if adoption.job and self.job is not None and self.job.state is JobState.PAUSED:
+            self.state = State.RAMP_IN  # holding, unless the job can go on from here
+            self.reference = Reference.hold(tel.phi, t)
+            self._adopt_job(tel)
+            return
         if plan is not None:
             self.plan = plan
             self.plan_completed = False
@@ -900,6 +936,180 @@ class ModeManager:
             self.reference = Reference.hold(tel.phi, t)
             self._text(MAV_SEVERITY_NOTICE, f"resumed in INSPECT: holding "
                                             f"{_deg(tel.phi):.1f} deg")
+
+    # --- jobs (job_runner.py, docs/jobs.md) ---------------------------------------------
+    def request_job_load(self, runner: JobRunner) -> Decision:
+        """A job checked by the loop (job_plan.check_job) to fly next; refused while one
+        runs."""
+        if self.state is State.JOB:
+            return deny(Guard.JOB, "a job runs: abort it before loading another")
+        self.job = runner
+        self.events.append(PersistJob())
+        name = f" '{runner.job.name}'" if runner.job.name else ""
+        self._text(MAV_SEVERITY_INFO, f"JOB: loaded{name}, {runner.total} stops")
+        return ACCEPTED
+
+    def _guard_job_state(self) -> Decision | None:
+        """Where a job may start or be resumed from: I, like a plan."""
+        if self.state is State.JOB:
+            return busy("job running")
+        if self.state is State.PLAN:
+            return busy(f"plan {self.plan.name if self.plan else ''} running")
+        if self.state in BUSY_STATES:
+            return busy(f"transition in progress ({self.state.value})")
+        if self.state is State.STOPPED:
+            return deny(Guard.STOPPED, f"stream stopped ({self.stop_reason}); bring the vehicle "
+                                    "home with goto first")
+        if self.state is not State.I:
+            return deny(Guard.STATE, f"jobs run in I; node is in {self.regime.name}")
+        return None
+
+    def request_job_start(self, tel: Telemetry) -> Decision:
+        """MAV_CMD_JOB_START: fly the loaded job from its first stop (a job done or aborted
+        is flown again from the start)."""
+        runner = self.job
+        refusal = self._guard_job_state()
+        if refusal is None and runner is None:
+            refusal = deny(Guard.JOB, "no job loaded")
+        if refusal is None and runner is not None and runner.state is JobState.PAUSED:
+            refusal = deny(Guard.JOB, "the job is paused: resume it (JOB_CONTROL 1) or "
+                                      "abort it")
+        refusal = refusal or self._guard_plan_start(tel)
+        if refusal is not None:
+            return refusal
+        assert runner is not None
+        if runner.state is not JobState.LOADED:
+            self.job = runner = JobRunner(runner.job, (), runner.payload_timeout_s)
+        return self._fly_job(runner, tel, "started")
+
+    def request_job_control(self, action: float, tel: Telemetry) -> Decision:
+        """MAV_CMD_JOB_CONTROL param1: 0 pause, 1 resume, 2 abort."""
+        if not (isinstance(action, int | float) and math.isfinite(action)) \
+                or int(action) != action or int(action) not in {c.value for c in JobControl}:
+            return deny(Guard.JOB, f"job control {action!r} unknown (0 pause, 1 resume, "
+                                   "2 abort)")
+        control = JobControl(int(action))
+        runner = self.job
+        if runner is None or runner.state not in (JobState.LOADED, JobState.RUNNING,
+                                                  JobState.PAUSED):
+            return deny(Guard.JOB, "no job loaded" if runner is None
+                        else f"the job is {runner.state.name.lower()}")
+        if control is JobControl.ABORT:
+            self._abort_job(tel, "aborted by the operator")
+            return ACCEPTED
+        if control is JobControl.PAUSE:
+            if runner.state is JobState.LOADED:
+                return deny(Guard.JOB, "the job has not started")
+            self.events.extend(runner.pause(tel.t, "by the operator"))
+            self.reference = runner.reference
+            return ACCEPTED
+        if runner.state is JobState.RUNNING:
+            return ACCEPTED  # already running: a no-op
+        if runner.state is not JobState.PAUSED:
+            return deny(Guard.JOB, "the job has not started (JOB_START)")
+        if self.state is State.JOB:
+            refusal = self._guard_fresh(tel) or self._guard_armed(tel)
+            if refusal is not None:
+                return refusal
+            self.events.extend(runner.resume(tel.phi, tel.t))
+            self.reference = runner.reference
+            return ACCEPTED
+        refusal = self._guard_job_state() or self._guard_plan_start(tel)
+        if refusal is not None:
+            return refusal
+        return self._fly_job(runner, tel, "resumed")
+
+    def _fly_job(self, runner: JobRunner, tel: Telemetry, verb: str) -> Decision:
+        """Fly `runner`'s undone stops from where the vehicle is: job_plan.resume's way to
+        the next one enters no keep-out sector (or the job is refused)."""
+        try:
+            path = resume(runner.job, runner.done, tel.phi, self.p.plan_accel)
+        except JobRefusedError as exc:
+            return deny(Guard(exc.check), str(exc).split(": ", 1)[1])
+        self.state = State.JOB
+        self.paused = False
+        self.events.extend(runner.start(path.steps, tel.phi, tel.t))
+        self.reference = runner.reference
+        nxt = "every stop done" if path.next_stop is None else f"next stop {path.next_stop}"
+        self._text(MAV_SEVERITY_INFO, f"JOB: {verb} at {_deg(tel.phi):.1f} deg, {nxt} of "
+                                      f"{runner.total}")
+        return ACCEPTED
+
+    def _adopt_job(self, tel: Telemetry) -> None:
+        """A restarted companion took over a running job: on from the next undone stop by a
+        way that enters no sector, or, refused, the job paused and the vehicle held."""
+        runner = self.job
+        assert runner is not None
+        try:
+            path = resume(runner.job, runner.done, tel.phi, self.p.plan_accel)
+        except JobRefusedError as exc:
+            self.events.extend(runner.refuse(f"resume refused: {exc}"))
+            self._text(MAV_SEVERITY_NOTICE, f"resumed in INSPECT: holding "
+                                            f"{_deg(tel.phi):.1f} deg")
+            return
+        self.state = State.JOB
+        self.events.extend(runner.start(path.steps, tel.phi, tel.t))
+        self.reference = runner.reference
+        nxt = "every stop done" if path.next_stop is None else f"next stop {path.next_stop}"
+        self._text(MAV_SEVERITY_NOTICE, f"resumed in INSPECT: job from {_deg(tel.phi):.1f} "
+                                        f"deg, {nxt} of {runner.total}")
+
+    def job_payload(self, stop: int, answer: str, tel: Telemetry) -> None:
+        """The payload's answer for a stop (the shell matched it)."""
+        runner = self.job
+        if runner is None:
+            return
+        self.events.extend(runner.answer(stop, answer, tel.phi, tel.t))
+        if self.state is State.JOB:
+            self._after_job_step(tel)
+
+    def _step_job(self, tel: Telemetry) -> None:
+        runner = self.job
+        if runner is None:
+            self.state = State.I
+            return
+        self.events.extend(runner.update(tel.t, tel.phi))
+        self._after_job_step(tel)
+
+    def _after_job_step(self, tel: Telemetry) -> None:
+        runner = self.job
+        assert runner is not None
+        self.reference = runner.reference
+        if runner.state in (JobState.DONE, JobState.ABORTED):
+            self.state = State.I  # the runner's reference holds where it ended
+
+    def _abort_job(self, tel: Telemetry, why: str) -> None:
+        runner = self.job
+        if runner is None:
+            return
+        self.events.extend(runner.abort(tel.t, why))
+        if self.state is State.JOB:
+            angle = tel.phi if math.isfinite(tel.phi) else self.reference.at(tel.t)[0]
+            self.reference = Reference.hold(angle, tel.t)
+            self.state = State.I
+
+    def _pause_job_for(self, tel: Telemetry, why: str) -> None:
+        """The stream stops or falls back with a job running: the job is paused, to be
+        resumed from I (JOB_CONTROL 1) once the vehicle is back in contact."""
+        if self.state is State.JOB and self.job is not None:
+            self.events.extend(self.job.pause(tel.t, why))
+
+    def _supervisor_abort_job(self, tel: Telemetry) -> None:
+        self._abort_job(tel, f"by the supervisor ({self._why()})")
+
+    def _supervisor_pause_job(self, tel: Telemetry) -> None:
+        runner = self.job
+        if runner is not None and runner.state is JobState.RUNNING:
+            self.events.extend(runner.pause(tel.t, f"supervisor: {self._why()}",
+                                            by_supervisor=True))
+            self.reference = runner.reference
+
+    def _continue_job(self, tel: Telemetry) -> None:
+        runner = self.job
+        if runner is not None and runner.state is JobState.PAUSED \
+                and runner.paused_by_supervisor:
+            self.events.extend(runner.resume(tel.phi, tel.t))
+            self.reference = runner.reference
 
     def _text(self, severity: int, text: str) -> None:
         self.events.append(Say(severity, text))
@@ -923,8 +1133,13 @@ TRANSITIONS: dict[tuple[State, Input], Handler] = {
     (State.PLAN, Input.ABORT): ModeManager._supervisor_abort,
     (State.PLAN, Input.PAUSE): ModeManager._pause,
     (State.PLAN, Input.RECOVERED): ModeManager._continue,
+    (State.JOB, Input.SAMPLE): ModeManager._step_job,
+    (State.JOB, Input.ABORT): ModeManager._supervisor_abort_job,
+    (State.JOB, Input.PAUSE): ModeManager._supervisor_pause_job,
+    (State.JOB, Input.RECOVERED): ModeManager._continue_job,
     **{(s, Input.HEARTBEAT): ModeManager._heartbeat_inspecting
-       for s in (State.RAMP_IN, State.I, State.PLAN, State.RAMP_OUT, State.STOPPED)},
+       for s in (State.RAMP_IN, State.I, State.PLAN, State.JOB, State.RAMP_OUT,
+                 State.STOPPED)},
     **{(s, Input.STOP): ModeManager._safe_stop for s in SUPERVISED_STATES},
     **{(s, Input.HOLD_BEGAN): ModeManager._hold_began for s in SUPERVISED_STATES},
     **{(s, Input.HOLD_ENDED): ModeManager._resume_after_hold for s in STREAMING_STATES},

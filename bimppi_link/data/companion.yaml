@@ -56,6 +56,16 @@ delay:                         # loop-delay compensation (docs/companion.md)
   motor_lag_s: 0.03            # s: the motors' time constant, predicted over too
   max_delay_s: 0.25            # s: a measured delay is clipped to this
 
+payload:                       # what a job triggers at each stop (docs/jobs.md)
+  kind: camera                 # camera (MAVLink camera component), relay or servo (autopilot)
+  relay: 0                     # relay instance (kind relay)
+  servo: 9                     # servo output (kind servo) ...
+  pwm: 1900                    # us: ... set to this
+  pulse_s: 0.0                 # s: the relay off again after this (0: left on)
+  retry_s: 1.0                 # s: a command without its ACK sent again after this ...
+  retries: 3                   # ... this many times
+  timeout_s: 5.0               # s: no answer -> the stop is recorded 'no answer', job goes on
+
 logs:
   dir: null                    # null: no files, stderr only
   tlog: true                   # .tlog of the autopilot link

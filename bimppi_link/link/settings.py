@@ -177,6 +177,35 @@ class DelaySettings:
                                doc="s: a measured delay is clipped to this")
 
 
+PAYLOAD_KINDS = ("camera", "relay", "servo")
+
+
+@dataclass(frozen=True)
+class PayloadSettings:
+    """What a job triggers at each dwell stop (docs/jobs.md): a MAVLink camera, or a relay
+    or a servo output of the autopilot."""
+
+    kind: str = field(default="camera", check=one_of(*PAYLOAD_KINDS),
+                      doc="camera: MAV_CMD_IMAGE_START_CAPTURE to the camera component; "
+                          "relay: MAV_CMD_DO_SET_RELAY, servo: MAV_CMD_DO_SET_SERVO, to the "
+                          "autopilot")
+    relay: int = field(default=0, check=in_range(0, 15), doc="relay instance (kind relay)")
+    servo: int = field(default=9, check=in_range(1, 32), doc="servo output (kind servo)")
+    pwm: int = field(default=1900, check=in_range(1000, 2000), doc="us, the servo's pulse "
+                                                                    "(kind servo)")
+    pulse_s: float = field(default=0.0, check=in_range(0.0, 60.0),
+                           doc="s wall: the relay is switched off again after this (0: "
+                               "left on)")
+    retry_s: float = field(default=1.0, check=in_range(0.05, 10.0),
+                           doc="s wall: a command without its COMMAND_ACK is sent again after "
+                               "this")
+    retries: int = field(default=3, check=in_range(0, 10),
+                         doc="times it is sent again (its confirmation counting up)")
+    timeout_s: float = field(default=5.0, check=in_range(0.1, 120.0),
+                             doc="s: no answer this long after the trigger, the stop is "
+                                 "recorded as 'no answer' and the job goes on")
+
+
 @dataclass(frozen=True)
 class LogSettings:
     dir: str | None = field(default=None, doc="log directory; null = no files (stderr only)")
@@ -202,6 +231,7 @@ class CompanionSettings:
     supervisor: SupervisorSettings = field(
         default_factory=lambda: _shipped(SupervisorSettings, "supervisor"))
     delay: DelaySettings = field(default_factory=DelaySettings)
+    payload: PayloadSettings = field(default_factory=PayloadSettings)
     logs: LogSettings = field(default_factory=LogSettings)
     vehicle_config: str | None = field(default="tuned",
                                        doc="vehicle/controller config (path or shipped name; "

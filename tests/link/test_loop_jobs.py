@@ -1,0 +1,228 @@
+"""Jobs in the inspection loop: the check at load, JOB_START and JOB_CONTROL through the
+command path, a job flown to the end with the payload answering, the supervisor's pause
+and abort, and the resume of a restarted companion."""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from typing import Any
+
+import pytest
+import yaml
+
+from bimppi_link import config, job
+from bimppi_link.events import Guard, PersistJob, Say, StopRecorded, TriggerPayload
+from bimppi_link.inspection_loop import AttitudeSample, InspectionLoop, ResumeState, SavedJob
+from bimppi_link.link import settings as companion_settings
+from bimppi_link.modes import State
+from bimppi_link.protocol import (
+    MAV_CMD_JOB_CONTROL,
+    MAV_CMD_JOB_START,
+    MAV_CMD_PLAN_START,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    CopterMode,
+    JobControl,
+    JobState,
+)
+from bimppi_link.supervisor import Action, Escalation, Fault
+
+from .test_inspection_loop import INSPECT, Vehicle
+
+TUNED = config.load("tuned")
+SETTINGS = companion_settings.load()
+
+
+def example(**changes: Any) -> job.JobFile:
+    data = yaml.safe_load(resources.files("bimppi_link.data")
+                          .joinpath("job-two-supports.yaml").read_text("utf-8"))
+    data.update(changes)
+    return job.from_mapping(data)
+
+
+class Flier(Vehicle):
+    """A vehicle on the loop's reference (perfect tracking), the payload answering each
+    trigger at once (or never)."""
+
+    def __init__(self, loop: InspectionLoop, answer: bool = True, **kw: Any) -> None:
+        super().__init__(loop, **kw)
+        self.answer = answer
+        self.events: list[Any] = []
+
+    def fly(self, seconds: float) -> None:
+        rate = 0.0
+        for _ in range(int(seconds / 0.005)):
+            self.boot_ms += 5
+            self.usec += 5000
+            step = self.loop.attitude(AttitudeSample(self.boot_ms, self.wrapped(), rate,
+                                                     self.usec))
+            self.events += step.events
+            if step.setpoint is not None:
+                self.roll, rate = step.setpoint.ref, step.setpoint.ref_dot
+            for e in step.events:
+                if isinstance(e, TriggerPayload) and self.answer:
+                    self.events += self.loop.payload_answer(e.stop, f"camera image {e.stop}")
+
+    def wrapped(self) -> float:
+        return math.atan2(math.sin(self.roll), math.cos(self.roll))
+
+    def command(self, command: int, p1: float = 0.0) -> Any:
+        decision, events = self.loop.command(command, p1, 0, 0, fresh=True)
+        self.events += events
+        return decision
+
+    def texts(self) -> list[str]:
+        return [e.text for e in self.events if isinstance(e, Say)]
+
+
+def in_i(answer: bool = True) -> Flier:
+    loop = InspectionLoop.build(TUNED, SETTINGS)
+    f = Flier(loop, answer)
+    f.request_i()
+    f.sample(10)
+    f.heartbeat(INSPECT)
+    f.fly(TUNED.inspection.collective_ramp_s + 0.3)
+    assert loop.machine.state is State.I
+    f.fly(1.0)  # static again for the start guard
+    return f
+
+
+def test_a_job_is_checked_at_load_naming_the_segment_and_the_angle() -> None:
+    paper = InspectionLoop.build(config.load("paper"), SETTINGS)
+    decision = paper.load_job(example())
+    # the paper's tracking bound (15 deg) does not fit between the end stops and the supports
+    assert decision.result == MAV_RESULT_DENIED and decision.guard is Guard.KEEP_OUT
+    assert decision.reason.startswith("keep-out: segment 0 at ")
+    assert "right support" in decision.reason and "15 deg clearance" in decision.reason
+    big = InspectionLoop.build(TUNED, SETTINGS).load_job(example(pipe={"diameter_m": 0.36}))
+    assert big.guard is Guard.HOLD and "segment 0 at 80.0 deg" in big.reason
+    loop = InspectionLoop.build(TUNED, SETTINGS)
+    assert loop.load_job(example()).accepted
+    assert loop.machine.job is not None and loop.machine.job.state is JobState.LOADED
+    assert loop.resume_state().job == SavedJob(example(), (), JobState.LOADED)
+
+
+def test_a_job_starts_from_i_only_and_flies_every_stop_to_the_end() -> None:
+    loop = InspectionLoop.build(TUNED, SETTINGS)
+    decision, _ = loop.command(MAV_CMD_JOB_START, 0, 0, 0, fresh=True)
+    assert decision is not None and decision.guard is Guard.STATE  # not in I
+    f = in_i()
+    assert f.command(MAV_CMD_JOB_START).guard is Guard.JOB  # nothing loaded
+    assert f.loop.load_job(example()).accepted
+    assert f.command(MAV_CMD_JOB_START).accepted
+    assert f.loop.machine.state is State.JOB
+    assert f.loop.load_job(example()).guard is Guard.JOB  # not while it runs
+    assert f.command(MAV_CMD_PLAN_START, 0).result == MAV_RESULT_TEMPORARILY_REJECTED
+    f.fly(120.0)
+    records = [e.record for e in f.events if isinstance(e, StopRecorded)]
+    assert [r.stop for r in records] == list(range(12))
+    assert all(abs(r.error_deg) <= 1.0 for r in records)
+    assert [e.stop for e in f.events if isinstance(e, TriggerPayload)] == list(range(12))
+    assert "JOB: complete, 12 of 12 stops" in f.texts()
+    assert "JOB: stop 3/12 at 60.00 deg, error 0.00 deg, camera image 3" in f.texts()
+    assert f.loop.machine.state is State.I and f.loop.machine.job.state is JobState.DONE
+    assert f.loop.resume_state().job is None  # nothing left to resume
+    assert any(isinstance(e, PersistJob) for e in f.events)
+
+
+def test_job_control_pauses_resumes_and_aborts_and_refuses_what_it_does_not_know() -> None:
+    f = in_i()
+    f.loop.load_job(example())
+    assert f.command(MAV_CMD_JOB_CONTROL, JobControl.PAUSE).guard is Guard.JOB  # not started
+    f.command(MAV_CMD_JOB_START)
+    f.fly(6.0)
+    assert f.command(MAV_CMD_JOB_CONTROL, 7).guard is Guard.JOB
+    assert f.command(MAV_CMD_JOB_CONTROL, math.nan).guard is Guard.JOB
+    assert f.command(MAV_CMD_JOB_CONTROL, JobControl.PAUSE).accepted
+    runner = f.loop.machine.job
+    assert runner is not None and runner.state is JobState.PAUSED
+    held = f.roll
+    f.fly(3.0)
+    assert f.roll == pytest.approx(held, abs=1e-9)  # the reference holds
+    assert f.command(MAV_CMD_JOB_CONTROL, JobControl.RESUME).accepted
+    f.fly(5.0)
+    assert runner.state is JobState.RUNNING and f.roll != pytest.approx(held, abs=1e-3)
+    assert f.command(MAV_CMD_JOB_CONTROL, JobControl.ABORT).accepted
+    assert runner.state is JobState.ABORTED and f.loop.machine.state is State.I
+    assert any(t.startswith("JOB: aborted (aborted by the operator)") for t in f.texts())
+    assert f.command(MAV_CMD_JOB_CONTROL, JobControl.RESUME).guard is Guard.JOB
+
+
+def test_the_supervisor_pauses_and_continues_a_job_and_its_abort_ends_it() -> None:
+    f = in_i()
+    f.loop.load_job(example())
+    f.command(MAV_CMD_JOB_START)
+    f.fly(6.0)
+    machine, runner = f.loop.machine, f.loop.machine.job
+    assert runner is not None
+    machine.supervise(Escalation(Action.PAUSE, Fault.SAMPLES_LATE, "test"), f.loop.tel)
+    assert runner.state is JobState.PAUSED and runner.paused_by_supervisor
+    machine.supervise(Escalation(Action.NONE, Fault.RECOVERED, "healthy"), f.loop.tel)
+    assert runner.state is JobState.RUNNING
+    # an operator's pause does not end by the supervisor's recovery
+    f.command(MAV_CMD_JOB_CONTROL, JobControl.PAUSE)
+    machine.supervise(Escalation(Action.NONE, Fault.RECOVERED, "healthy"), f.loop.tel)
+    assert runner.state is JobState.PAUSED
+    f.command(MAV_CMD_JOB_CONTROL, JobControl.RESUME)
+    machine.supervise(Escalation(Action.ABORT, Fault.TRACKING, "far off"), f.loop.tel)
+    assert runner.state is JobState.ABORTED and machine.state is State.I
+
+
+def _restarted(saved: ResumeState, roll: float) -> Flier:
+    loop = InspectionLoop.build(TUNED, SETTINGS)
+    loop.sysid = 7
+    loop.resume_from(saved)
+    f = Flier(loop, roll=roll, boot_ms=50_000)
+    loop.rc_channels(1900)
+    f.heartbeat(int(CopterMode.INSPECT))
+    f.hold_echo()
+    return f
+
+
+def test_a_restarted_companion_goes_on_at_the_next_undone_stop() -> None:
+    f = in_i()
+    f.loop.load_job(example())
+    f.command(MAV_CMD_JOB_START)
+    f.fly(30.0)
+    runner = f.loop.machine.job
+    assert runner is not None and len(runner.done) >= 2
+    done = tuple(runner.done)
+    saved = f.loop.resume_state()
+    assert saved.job == SavedJob(example(), done, JobState.RUNNING)
+    phi = f.loop.tel.phi
+    g = _restarted(ResumeState(7, 40_000, phi, True, None, saved.job), f.wrapped())
+    g.fly(0.5)
+    machine = g.loop.machine
+    assert machine.state is State.JOB and machine.job is not None
+    assert any("resumed in INSPECT: job from" in t and f"next stop {len(done)} of 12" in t
+               for t in g.texts())
+    g.fly(120.0)
+    records = [e.record for e in g.events if isinstance(e, StopRecorded)]
+    assert [r.stop for r in records] == list(range(len(done), 12))  # none done twice
+    assert machine.job.state is JobState.DONE
+
+
+def test_a_restart_inside_a_keep_out_sector_pauses_the_job_and_holds() -> None:
+    saved = SavedJob(example(), (0, 1), JobState.RUNNING)
+    inside = math.radians(100.0)  # in the right support's 88..118
+    g = _restarted(ResumeState(7, 40_000, inside, True, None, saved), inside)
+    g.fly(0.5)
+    machine = g.loop.machine
+    assert machine.state in (State.RAMP_IN, State.I)
+    assert machine.job is not None and machine.job.state is JobState.PAUSED
+    assert any(t.startswith("JOB: paused (resume refused: keep-out: resume at 100.0 deg")
+               for t in g.texts())
+    assert g.loop.resume_state().job.state is JobState.PAUSED
+
+
+def test_a_saved_job_not_taken_over_in_inspect_is_restored_loaded_or_paused() -> None:
+    loop = InspectionLoop.build(TUNED, SETTINGS)
+    loop.resume_from(ResumeState(None, None, None, False, None,
+                                 SavedJob(example(), (), JobState.LOADED)))
+    assert loop.machine.job is not None and loop.machine.job.state is JobState.LOADED
+    loop.resume_from(ResumeState(None, None, None, False, None,
+                                 SavedJob(example(), (0,), JobState.RUNNING)))
+    runner = loop.machine.job
+    assert runner.state is JobState.PAUSED and runner.done == [0]
+    assert runner.why == "the companion restarted"
