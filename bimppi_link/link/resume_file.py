@@ -7,6 +7,7 @@ older than `MAX_AGE_S` (a new inspection, not a restart).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -14,9 +15,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..inspection_loop import ResumeState
+from .. import job as job_file
+from ..inspection_loop import ResumeState, SavedJob
 from ..plans import Plan
-from ..protocol import PlanKind
+from ..protocol import JobState, PlanKind
+from ..schema import ConfigError
 
 log = logging.getLogger("bimppi.link")
 
@@ -32,7 +35,11 @@ def write(path: Path | None, state: ResumeState) -> None:
             "wall": time.time(), "streaming": state.streaming,
             "plan": None if plan is None else {
                 "kind": int(plan.kind), "rate": plan.rate, "direction": plan.direction,
-                "end": plan.end}}
+                "end": plan.end},
+            "job": None if state.job is None else {
+                # the job as its file's mapping: read back through job.py's own checks
+                "job": dataclasses.asdict(state.job.job), "done": list(state.job.done),
+                "state": int(state.job.state), "why": state.job.why}}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp")
@@ -62,7 +69,8 @@ def read(path: Path | None) -> ResumeState | None:
                        boot_ms if _is_int(boot_ms) else None,
                        float(phi) if isinstance(phi, float | int) and not isinstance(phi, bool)
                        else None,
-                       bool(data.get("streaming")), _plan(data.get("plan")))
+                       bool(data.get("streaming")), _plan(data.get("plan")),
+                       _job(data.get("job")))
 
 
 def _is_int(value: Any) -> bool:
@@ -77,4 +85,18 @@ def _plan(p: Any) -> Plan | None:
                     float(p["end"]))
     except (KeyError, TypeError, ValueError) as exc:
         log.warning("ignoring bad state file: %s", exc)
+        return None
+
+
+def _job(j: Any) -> SavedJob | None:
+    if not isinstance(j, dict):
+        return None
+    try:
+        done = j["done"]
+        if not isinstance(done, list) or not all(_is_int(k) for k in done):
+            raise ValueError(f"job.done must be a list of stop numbers, got {done!r}")
+        return SavedJob(job_file.from_mapping(j["job"]), tuple(done), JobState(int(j["state"])),
+                        str(j.get("why", "")))
+    except (KeyError, TypeError, ValueError, ConfigError) as exc:
+        log.warning("ignoring the bad job in the state file: %s", exc)
         return None

@@ -5,11 +5,16 @@ from __future__ import annotations
 import json
 import math
 import time
+from importlib import resources
 from pathlib import Path
 
-from bimppi_link.inspection_loop import ResumeState
+import yaml
+
+from bimppi_link import job
+from bimppi_link.inspection_loop import ResumeState, SavedJob
 from bimppi_link.link import resume_file
 from bimppi_link.plans import make_plan
+from bimppi_link.protocol import JobState
 
 
 def test_round_trip(tmp_path: Path) -> None:
@@ -34,3 +39,28 @@ def test_old_unreadable_or_malformed_files_are_ignored(tmp_path: Path) -> None:
                                 "phi": "x", "plan": {"kind": 9, "rate": 1, "direction": 1,
                                                      "end": 0}}))
     assert resume_file.read(path) == ResumeState(None, None, None, False, None)
+
+
+def _example_job() -> job.JobFile:
+    return job.from_mapping(yaml.safe_load(resources.files("bimppi_link.data")
+                                           .joinpath("job-two-supports.yaml")
+                                           .read_text("utf-8")))
+
+
+def test_a_job_and_its_stops_done_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "state.json"
+    saved = SavedJob(_example_job(), (0, 1, 2), JobState.PAUSED, "by the operator")
+    state = ResumeState(7, 12_345, 1.2, True, None, saved)
+    resume_file.write(path, state)
+    assert resume_file.read(path) == state
+
+
+def test_a_bad_job_in_the_file_is_ignored_and_the_rest_kept(tmp_path: Path) -> None:
+    path = tmp_path / "state.json"
+    resume_file.write(path, ResumeState(7, 1, 0.5, True, None,
+                                        SavedJob(_example_job(), (0,), JobState.RUNNING)))
+    data = json.loads(path.read_text())
+    for bad in ({**data["job"], "done": [0, "x"]}, {**data["job"], "state": 42},
+                {**data["job"], "job": {"pipe": {"diameter_m": 5}}}, "job"):
+        path.write_text(json.dumps({**data, "job": bad}))
+        assert resume_file.read(path) == ResumeState(7, 1, 0.5, True, None, None), bad
