@@ -25,10 +25,27 @@ from .gcs.coverage import StopRecord, covered_deg, merge_arcs
 from .job import JobFile, Stop, position, stops
 from .job_plan import Dwell, DwellState, DwellWatch, Move, Step
 from .plans import Reference
-from .protocol import MAV_SEVERITY_INFO, MAV_SEVERITY_NOTICE, MAV_SEVERITY_WARNING, JobState
+from .protocol import (
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_NOTICE,
+    MAV_SEVERITY_WARNING,
+    CompanionValue,
+    JobState,
+)
 
 NO_ANSWER = "no answer"  # a stop record's payload when the payload did not answer in time
 ACTIVE = frozenset({JobState.RUNNING, JobState.PAUSED})
+
+
+def progress(runner: JobRunner | None, t: float) -> tuple[tuple[str, float], ...]:
+    """The job's NAMED_VALUE_FLOATs (name, value) at autopilot time t; all 0 (JobState.NONE)
+    without a job."""
+    v = CompanionValue
+    if runner is None:
+        return ((v.JOB_STATE, float(JobState.NONE)), (v.JOB_DONE, 0.0), (v.JOB_STOPS, 0.0),
+                (v.JOB_COVERED, 0.0))
+    return ((v.JOB_STATE, float(runner.state)), (v.JOB_DONE, float(len(runner.done))),
+            (v.JOB_STOPS, float(runner.total)), (v.JOB_COVERED, runner.covered_deg(t)))
 
 
 class JobRunner:

@@ -91,10 +91,13 @@ def _row(r: StopRecord, tolerance_deg: float) -> list[str]:
             "yes" if within(r, tolerance_deg) else "no", r.payload]
 
 
-def stops_csv(records: Iterable[StopRecord], tolerance_deg: float) -> str:
+def stops_csv(records: Iterable[StopRecord], tolerance_deg: float, header: bool = True) -> str:
+    """The records as CSV lines, after the header line (`header`; without it, lines to
+    append to a file that has one: the companion writes each stop as it is done)."""
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
-    w.writerow(STOP_COLUMNS)
+    if header:
+        w.writerow(STOP_COLUMNS)
     for r in records:
         w.writerow(_row(r, tolerance_deg))
     return out.getvalue()

@@ -19,6 +19,7 @@ import math
 import select
 import struct
 import time
+from pathlib import Path
 from typing import Any
 
 from .. import accounting, texts
@@ -30,21 +31,29 @@ from ..events import (
     CommandMode,
     Escalated,
     LoopEvent,
+    PersistJob,
     PersistPlan,
     SampleRefused,
     SamplesValidAgain,
     Say,
+    StopRecorded,
+    TriggerPayload,
     refusal_text,
 )
+from ..gcs.coverage import stops_csv
 from ..inspection_loop import AttitudeSample, Frame, InspectionLoop, ResumeState
+from ..job_runner import progress
 from ..modes import ModeManager, Telemetry
 from ..protocol import (
     ACTUATOR_GROUP,
     AUTOPILOT_COMPID,
+    CAMERA_COMPID,
     COMPANION_COMPID,
     DEFAULT_SYSID,
     MAV_AUTOPILOT_INVALID,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_DO_SET_RELAY,
+    MAV_CMD_DO_SET_SERVO,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -69,6 +78,7 @@ from .hot_codec import FrameEncoder
 from .link_watch import LinkWatch
 from .logs import Logs
 from .loop_stats import LoopStats, companion_values
+from .payload import PayloadAnswer, PayloadCommand, PayloadTrigger
 from .settings import CompanionSettings
 from .silence import SilenceWatch, waiting_for
 from .stalls import Stall, StallMonitor
@@ -81,6 +91,7 @@ _NO_LABEL = contextlib.nullcontext()
 def _unlabelled(_label: str) -> contextlib.nullcontext[None]:
     return _NO_LABEL
 
+STOPS_CSV = "coverage.csv"  # a job's stop records, in the log directory (docs/jobs.md)
 MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
@@ -100,6 +111,8 @@ class Node:
         self.notifier = Notifier()
         self.logs = Logs(settings.logs)
         self.state_file = settings.resolved_state_file()
+        self.payload = PayloadTrigger(settings.payload)
+        self.stops_csv = Path(settings.logs.dir) / STOPS_CSV if settings.logs.dir else None
         self._stop = False
 
         ls = settings.link
@@ -256,6 +269,10 @@ class Node:
         if mtype == "COMMAND_LONG":
             self._on_command(msg, conn, src, comp)
             return
+        if comp == CAMERA_COMPID and conn is self.ap:
+            if self.sysid is not None and src == self.sysid:
+                self._on_camera(msg, mtype)
+            return
         if comp != AUTOPILOT_COMPID or conn is not self.ap:
             return
         if mtype == "HEARTBEAT":
@@ -326,8 +343,45 @@ class Node:
     def _on_ack(self, msg: Any) -> None:
         if msg.command == MAV_CMD_DO_SET_MODE:
             self._act(self.loop.mode_ack(msg.result))
+        elif msg.command in (MAV_CMD_DO_SET_RELAY, MAV_CMD_DO_SET_SERVO):
+            self._payload_answer(self.payload.ack(msg.command, msg.result, AUTOPILOT_COMPID,
+                                                  time.monotonic()))
         elif msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and msg.result != MAV_RESULT_ACCEPTED:
             log.warning("autopilot refused a message interval (result %d)", msg.result)
+
+    # --- a job's payload (payload.py) ----------------------------------------------------
+    def _on_camera(self, msg: Any, mtype: str) -> None:
+        if mtype == "COMMAND_ACK":
+            self._payload_answer(self.payload.ack(msg.command, msg.result, CAMERA_COMPID,
+                                                  time.monotonic()))
+        elif mtype == "CAMERA_IMAGE_CAPTURED":
+            self._payload_answer(self.payload.captured(int(msg.image_index),
+                                                       int(msg.capture_result), CAMERA_COMPID))
+
+    def _payload_answer(self, answer: PayloadAnswer | None) -> None:
+        if answer is not None:
+            log.info("payload: stop %d: %s", answer.stop, answer.text)
+            self._act(self.loop.payload_answer(answer.stop, answer.text))
+
+    def _send_payload(self, command: PayloadCommand) -> None:
+        if self.sysid is None:
+            return
+        self.ap.mav.command_long_send(self.sysid, command.component, command.command,
+                                      command.confirmation, *command.params)
+
+    def _write_stop(self, event: StopRecorded) -> None:
+        """Append the stop's record to the stops CSV (a new file with a job's first stop)."""
+        path, runner = self.stops_csv, self.machine.job
+        if path is None or runner is None:
+            return
+        tolerance = runner.job.job.dwell.tolerance_deg
+        fresh = event.done == 1 or not path.exists()
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with path.open("w" if fresh else "a", encoding="utf-8") as f:
+                f.write(stops_csv([event.record], tolerance, header=fresh))
+        except OSError as exc:
+            log.warning("cannot write %s: %s", path, exc)
 
     # --- the per-sample path ----------------------------------------------------------------
     def _on_attitude(self, msg: Any) -> None:
@@ -432,6 +486,13 @@ class Node:
                 self._command_mode(event.mode)
             elif isinstance(event, PersistPlan):
                 self._write_state_file(self.loop.resume_state(event.plan, keep_plan=False))
+            elif isinstance(event, PersistJob):
+                self._write_state_file(self.loop.resume_state())
+            elif isinstance(event, TriggerPayload):
+                self._send_payload(self.payload.trigger(event.stop, event.sequence,
+                                                        time.monotonic()))
+            elif isinstance(event, StopRecorded):
+                self._write_stop(event)
             elif isinstance(event, SampleRefused):
                 self._log_refused(event)
             elif isinstance(event, SamplesValidAgain):
@@ -541,6 +602,8 @@ class Node:
                 self._send_heartbeat()
             self._check_link(now)
         self._check_stale(now)
+        for command in self.payload.due(now):
+            self._send_payload(command)
         heard = self.watch.last_heard
         silent = self._silence.due(now, heard)
         if silent is not None:
@@ -592,6 +655,7 @@ class Node:
         adaptation = self.loop.adaptation
         if adaptation is not None:
             values += adaptation.named_values()
+        values += progress(self.machine.job, self.tel.t)
         if self.sysid is not None:
             for c in self.links:
                 for name, value in values:

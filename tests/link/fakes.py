@@ -59,6 +59,8 @@ class FakeAutopilot:
         self.contract = AUTOPILOT_CONTRACT_VERSION  # echo controls[7]; 0 plays a v1/v2 autopilot
         self.script: list[float] = []  # rolls to send, one a sample, before `roll` again
         self.rollspeed = 0.0  # rad/s, ATTITUDE.rollspeed
+        self.camera_answers = True  # the camera component (100) acks and captures
+        self.images = 0  # images the camera took
 
     def start(self) -> FakeAutopilot:
         self._thread.start()
@@ -102,6 +104,9 @@ class FakeAutopilot:
         self.received.append(m)
         if t == "SET_ACTUATOR_CONTROL_TARGET":
             self.frames.append(m)
+        elif t == "COMMAND_LONG" and m.target_component == 100:
+            if self.camera_answers:
+                self._as_camera(m)
         elif t == "COMMAND_LONG" and m.target_component == 1:
             if m.command == mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
                 self.intervals.append((int(m.param1), m.param2))
@@ -109,6 +114,18 @@ class FakeAutopilot:
                 self.mode = int(m.param2)
             self.conn.mav.command_ack_send(m.command, 0, 0, 0, m.get_srcSystem(),
                                            m.get_srcComponent())
+
+    def _as_camera(self, m: Any) -> None:
+        """The camera's COMMAND_ACK and CAMERA_IMAGE_CAPTURED, from component 100."""
+        mav = self.conn.mav
+        mav.srcComponent = 100
+        try:
+            mav.command_ack_send(m.command, 0, 0, 0, m.get_srcSystem(), m.get_srcComponent())
+            mav.camera_image_captured_send(self.boot_ms, 0, 0, 0, 0, 0, 0, [1.0, 0, 0, 0],
+                                           self.images, 1, b"")
+            self.images += 1
+        finally:
+            mav.srcComponent = 1
 
     def of_type(self, name: str) -> list[Any]:
         return [m for m in list(self.received) if m.get_type() == name]
