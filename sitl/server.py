@@ -34,6 +34,8 @@ from bimppi_link.protocol import (
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_DO_SET_RELAY,
+    MAV_CMD_DO_SET_SERVO,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -230,6 +232,17 @@ class UdpLink:
         self.endpoint.close()
 
 
+@dataclass(frozen=True)
+class PayloadOutput:
+    """A relay or servo command the autopilot obeyed (a job's payload)."""
+
+    command: int  # MAV_CMD_DO_SET_RELAY or MAV_CMD_DO_SET_SERVO
+    number: int  # the relay instance or the servo output
+    value: int  # 0/1 for a relay, the PWM for a servo
+    t_us: int
+    phi_rad: float  # true roll about the pipe, unwrapped
+
+
 @dataclass
 class ServerStats:
     received: int = 0
@@ -288,6 +301,9 @@ class Server:
         self.params.apply_to(self.ap)
         self._param_news: list[int] = []  # indices set since the last emit: to every link
         self.camera = Camera(self.ap.sysid, self.log)  # the payload component, sitl/camera.py
+        # A job's relay or servo payload (docs/jobs.md): every accepted command, recorded
+        # with the true unwrapped roll.
+        self.payload_outputs: list[PayloadOutput] = []
 
     # --- input --------------------------------------------------------------------------
     def poll(self, timeout: float = 0.0) -> None:
@@ -426,6 +442,8 @@ class Server:
                 return MAV_RESULT_FAILED
             result, _ = ap.set_mode(int(p[1]), t)
             return result
+        if command in (MAV_CMD_DO_SET_RELAY, MAV_CMD_DO_SET_SERVO):
+            return self._payload_output(command, p)
         if command == MAV_CMD_SET_MESSAGE_INTERVAL:
             return link.set_interval(int(p[0]), p[1], t)
         if command == MAV_CMD_REQUEST_MESSAGE:
@@ -435,6 +453,22 @@ class Server:
             self._send_one(link, msg_id)
             return MAV_RESULT_ACCEPTED
         return MAV_RESULT_UNSUPPORTED
+
+    def _payload_output(self, command: int, p: list[float]) -> int:
+        """DO_SET_RELAY (param1 relay, param2 0 off / 1 on) or DO_SET_SERVO (param1 output,
+        param2 PWM): accepted and recorded; the vehicle has nothing on those outputs."""
+        number, value = p[0], p[1]
+        relay = command == MAV_CMD_DO_SET_RELAY
+        if number != int(number) or value != int(value) or number < 0 \
+                or (relay and value not in (0.0, 1.0)) or (not relay and not 0 < value < 3000):
+            return MAV_RESULT_DENIED
+        phys = self.v.physics
+        out = PayloadOutput(command, int(number), int(value), phys.t_us, phys.roll_unwrapped)
+        self.payload_outputs.append(out)
+        what = "relay" if relay else "servo"
+        self.log(f"sitl: [{out.t_us / 1e6:9.3f}] {what} {out.number} set to {out.value} at "
+                 f"roll {math.degrees(out.phi_rad):.2f} deg")
+        return MAV_RESULT_ACCEPTED
 
     # --- output -------------------------------------------------------------------------
     def _heartbeat(self, link: UdpLink) -> None:
