@@ -11,6 +11,8 @@ from typing import Any
 from ..protocol import (
     COMPANION_COMPID,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_JOB_CONTROL,
+    MAV_CMD_JOB_START,
     MAV_CMD_PLAN_ABORT,
     MAV_CMD_PLAN_GOTO,
     MAV_CMD_PLAN_START,
@@ -18,7 +20,8 @@ from ..protocol import (
 from . import mav, signing
 
 COMMAND_NAMES = {MAV_CMD_DO_SET_MODE: "SET_MODE", MAV_CMD_PLAN_START: "PLAN_START",
-                 MAV_CMD_PLAN_ABORT: "PLAN_ABORT", MAV_CMD_PLAN_GOTO: "PLAN_GOTO"}
+                 MAV_CMD_PLAN_ABORT: "PLAN_ABORT", MAV_CMD_PLAN_GOTO: "PLAN_GOTO",
+                 MAV_CMD_JOB_START: "JOB_START", MAV_CMD_JOB_CONTROL: "JOB_CONTROL"}
 
 
 def command_name(command: int) -> str:

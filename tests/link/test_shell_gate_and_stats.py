@@ -8,11 +8,14 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from bimppi_link.accounting import InputCounts
+from bimppi_link.job_runner import progress
 from bimppi_link.link.command_gate import CommandGate, addressed_to_us, command_name
 from bimppi_link.link.loop_stats import LoopStats, companion_values
 from bimppi_link.protocol import (
     COMPANION_COMPID,
     COMPANION_VALUE_PREFIX,
+    MAV_CMD_JOB_CONTROL,
+    MAV_CMD_JOB_START,
     MAV_CMD_PLAN_GOTO,
     CompanionValue,
 )
@@ -38,6 +41,8 @@ def test_addressing_and_names() -> None:
     assert not addressed_to_us(ours, None) and not addressed_to_us(ours, 8)
     assert not addressed_to_us(SimpleNamespace(target_system=7, target_component=1), 7)
     assert command_name(MAV_CMD_PLAN_GOTO) == "PLAN_GOTO" and command_name(5) == "command 5"
+    assert (command_name(MAV_CMD_JOB_START), command_name(MAV_CMD_JOB_CONTROL)) == \
+        ("JOB_START", "JOB_CONTROL")
 
 
 def test_without_signing_only_the_gcs_sysid_commands() -> None:
@@ -71,8 +76,11 @@ def test_the_period_and_its_values() -> None:
     assert values[CompanionValue.DELAY] == 12.0 and values[CompanionValue.FRAMES] == 1234.0
     assert values[CompanionValue.TEXTS_SUPPRESSED] == 9.0
     assert COMPANION_VALUE_PREFIX + "DRP" in values
+    jobs = {CompanionValue.JOB_STATE, CompanionValue.JOB_DONE, CompanionValue.JOB_STOPS,
+            CompanionValue.JOB_COVERED}  # the job's, job_runner.progress
     assert set(CompanionValue) - {CompanionValue.REF, CompanionValue.PHI,
-                                  CompanionValue.TAU} <= set(values)
+                                  CompanionValue.TAU} - jobs <= set(values)
+    assert {name for name, _ in progress(None, 0.0)} == jobs
     assert companion_values(s, period, None, InputCounts(), 0)[8] == (CompanionValue.DELAY, 0.0)
     s.reset_period()
     assert s.period(1.0).compute_mean == 0.0 and s.frames_total == 1234
