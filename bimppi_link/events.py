@@ -53,6 +53,7 @@ class Guard(StrEnum):
     KEEP_OUT = "keep-out"  # a move enters a keep-out sector (or its clearance)
     HOLD = "hold"  # a stop the controller cannot hold against gravity
     JOB = "job"  # no job loaded, a job runs (a load is refused while it does), bad control
+    PIPE = "pipe"  # the job's pipe does not fit the vehicle (its gear height)
 
 
 @dataclass(frozen=True, slots=True)

@@ -443,7 +443,7 @@ class InspectionLoop:
         except JobRefusedError as exc:
             return deny(Guard(exc.check), str(exc).split(": ", 1)[1])
         except ConfigError as exc:  # a job this vehicle cannot be placed on (its gear)
-            return deny(Guard.JOB, str(exc))
+            return deny(Guard.PIPE, str(exc))
         return machine.request_job_load(JobRunner(job, (), self.payload_timeout_s))
 
     def payload_answer(self, stop: int, answer: str) -> list[LoopEvent]:

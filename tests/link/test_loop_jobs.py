@@ -23,6 +23,7 @@ from bimppi_link.protocol import (
     MAV_RESULT_DENIED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     CopterMode,
+    EchoState,
     JobControl,
     JobState,
 )
@@ -226,3 +227,39 @@ def test_a_saved_job_not_taken_over_in_inspect_is_restored_loaded_or_paused() ->
     runner = loop.machine.job
     assert runner.state is JobState.PAUSED and runner.done == [0]
     assert runner.why == "the companion restarted"
+
+
+def test_a_hold_and_its_end_continue_the_job_from_the_vehicle() -> None:
+    f = in_i()
+    f.loop.load_job(example())
+    f.command(MAV_CMD_JOB_START)
+    f.fly(4.0)  # into the first move, 0 -> 20 deg
+    runner = f.loop.machine.job
+    assert runner is not None
+    move = runner.step
+    f.hold_echo()
+    f.fly(0.5)
+    f.roll -= 0.01  # the vehicle moved a little while the autopilot held
+    texts, phi = len(f.texts()), f.loop.tel.phi
+    f.events += f.loop.echo(0, [0.0] * 7 + [3.0], EchoState.ACTIVE)  # the HOLD ended
+    assert any(t.startswith("stream resumed after HOLD") for t in f.texts()[texts:])
+    # the same move, restarted from where the vehicle is
+    assert runner.step is move and runner.reference.end == move.end
+    assert runner.reference.start == phi != move.start
+    f.fly(0.01)
+    assert f.loop.machine.state is State.JOB and runner.state is JobState.RUNNING
+
+
+def test_a_stopped_stream_pauses_the_job_which_is_resumed_from_i_only() -> None:
+    f = in_i()
+    f.loop.load_job(example())
+    f.command(MAV_CMD_JOB_START)
+    f.fly(4.0)
+    machine, runner = f.loop.machine, f.loop.machine.job
+    assert runner is not None
+    machine.supervise(Escalation(Action.STOP, Fault.ECHO_MISMATCH, "test"), f.loop.tel)
+    assert machine.state is State.STOPPED and runner.state is JobState.PAUSED
+    assert runner.why.startswith("stream stopped: echo mismatch")
+    assert f.command(MAV_CMD_JOB_START).guard is Guard.STOPPED
+    assert f.command(MAV_CMD_JOB_CONTROL, JobControl.RESUME).guard is Guard.STOPPED
+    assert f.loop.resume_state().job.state is JobState.PAUSED
