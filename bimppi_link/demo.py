@@ -341,10 +341,20 @@ def register(subparsers: Any) -> None:
                         "streams (up to WAIT_S wall seconds, default 1): results independent "
                         "of the host's load; default off (wall-clock pacing)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--job", metavar="FILE", type=Path,
+                   help="fly this inspection job instead of a plan, killing and restarting "
+                        "the companion mid-job, and write its coverage report (docs/jobs.md)")
+    p.add_argument("--kill-after-stop", type=int, metavar="N",
+                   help="with --job: kill the companion after stop N (default: the middle "
+                        "stop; -1: never)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.job is not None:
+        from .demo_job import run as run_job
+
+        return run_job(args)
     opts = DemoOptions(plan=args.plan, controller=args.controller,
                        vehicle_config=args.config, companion_config=args.companion_config,
                        rate=args.rate, direction=args.direction, speedup=args.speedup,

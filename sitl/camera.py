@@ -18,6 +18,7 @@ second heartbeat of the system for the autopilot's.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,13 @@ from bimppi_link.protocol import (
 from .physics import ardupilot_euler
 
 CAPTURE_SUCCEEDED = 1  # CAMERA_IMAGE_CAPTURED.capture_result
+# The log line of a capture, and its reader (the demo and the tests judge a job by it).
+_CAPTURE_LINE = re.compile(r"camera: image (\d+) \(sequence (-?\d+)\) at roll (-?[\d.]+) deg")
+
+
+def captures_in_log(text: str) -> dict[int, float]:
+    """sequence -> the true unwrapped roll (deg) of its capture, from a SITL log's text."""
+    return {int(seq): float(roll) for _, seq, roll in _CAPTURE_LINE.findall(text)}
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 import time
 from importlib import resources
 from pathlib import Path
@@ -27,11 +26,10 @@ from bimppi_link.harness import NODE, raw_command
 from bimppi_link.inspection_loop import ResumeState, SavedJob
 from bimppi_link.link import resume_file
 from bimppi_link.protocol import MAV_CMD_JOB_START, MAV_RESULT_ACCEPTED, JobState, Regime
+from sitl.camera import captures_in_log
 from sitl.truthlog import rows
 
 from .conftest import TUNED
-
-CAPTURE = re.compile(r"camera: image (\d+) \(sequence (\d+)\) at roll (-?[\d.]+) deg")
 
 
 def _example() -> job.JobFile:
@@ -78,8 +76,7 @@ def test_the_example_job_survives_a_companion_kill_without_entering_a_keep_out_s
     assert not inside, inside[:5]
     # one capture per stop (a stop triggered again after the restart is not taken twice),
     # each at its stop within the dwell tolerance
-    captures = {int(seq): float(roll) for _, seq, roll in
-                CAPTURE.findall((s.out / "sitl.log").read_text(errors="replace"))}
+    captures = captures_in_log((s.out / "sitl.log").read_text(errors="replace"))
     tolerance = j.job.dwell.tolerance_deg
     stops = job.stops(j.job)
     assert sorted(captures) == [stop.index + 1 for stop in stops]

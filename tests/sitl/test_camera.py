@@ -167,3 +167,18 @@ def test_each_link_is_answered_on_itself_and_the_images_count_on(rig: Rig) -> No
     assert gcs_answers[0].target_component == 190
     assert companion_answers[0].target_component == 191
     assert rig.gcs.drain() == []
+
+
+def test_the_log_line_of_a_capture_is_read_back() -> None:
+    from sitl.camera import captures_in_log
+
+    lines: list[str] = []
+    r = Rig()
+    r.server.camera.log = lines.append
+    try:
+        r.companion.capture(5)
+        r.companion.answers(r.server, 2)
+    finally:
+        r.close()
+    assert captures_in_log("\n".join(["noise", *lines])) == \
+        {5: pytest.approx(math.degrees(r.server.camera.captures[0].phi_rad), abs=0.01)}
