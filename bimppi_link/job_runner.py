@@ -88,9 +88,9 @@ class JobRunner:
         """deg of the pipe the job's references have swept so far (the current move up to
         its reference at t)."""
         arcs = list(self._swept)
-        step = self.step
-        if isinstance(step, Move) and self.state in ACTIVE:
-            arcs.append((self.reference.start, self.reference.at(t)[0]))
+        ref = self.reference
+        if isinstance(self.step, Move) and self.state is JobState.RUNNING:
+            arcs.append((ref.start, ref.at(t)[0]))
         return covered_deg(merge_arcs((math.degrees(a), math.degrees(b)) for a, b in arcs))
 
     # --- the job's life ------------------------------------------------------------------
@@ -113,7 +113,7 @@ class JobRunner:
             return out
         if isinstance(step, Move):
             if self.reference.done(t):
-                self._swept.append((self.reference.start, self.reference.end))
+                self._bank_sweep(t)
                 self._next(phi, t, out)
             return out
         if self._trigger is not None:
@@ -190,6 +190,7 @@ class JobRunner:
             self.reference = Reference.hold(phi, t)
             return
         if isinstance(step, Move):
+            self._bank_sweep(t)
             self.reference = Reference(phi, step.end, step.rate, t, step.accel)
         else:
             self.reference = step.reference(t)
@@ -200,6 +201,7 @@ class JobRunner:
         out: list[MachineEvent] = []
         if self.state not in ACTIVE and self.state is not JobState.LOADED:
             return out
+        self._bank_sweep(t)
         self.state = JobState.ABORTED
         self.why = why
         self.reference = Reference.hold(self.reference.at(t)[0], t)
@@ -211,6 +213,7 @@ class JobRunner:
     # --- inside ----------------------------------------------------------------------------
     def _pause(self, t: float, why: str, by_supervisor: bool,
                out: list[MachineEvent]) -> None:
+        self._bank_sweep(t)
         self.state = JobState.PAUSED
         self.paused_by_supervisor = by_supervisor
         self.why = why
@@ -218,6 +221,13 @@ class JobRunner:
         # brought up to it rather than started from rest again.
         self.reference = Reference.hold(self.reference.at(t)[0], t)
         out += [PersistJob(), Say(MAV_SEVERITY_WARNING, f"JOB: paused ({why})")]
+
+    def _bank_sweep(self, t: float) -> None:
+        """Keep what the current move's reference swept up to t before it is replaced."""
+        if isinstance(self.step, Move) and self.state in ACTIVE:
+            ref = self.reference
+            if ref.start != ref.end:
+                self._swept.append((ref.start, ref.at(t)[0]))
 
     def _record(self, payload: str, said: str, out: list[MachineEvent]) -> None:
         step = self.step

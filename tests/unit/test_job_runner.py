@@ -187,3 +187,18 @@ def test_the_references_never_enter_a_keep_out_sector(case: Any, lag: float,
     assert runner.state is JobState.DONE
     for ref in refs:
         assert not any(k.contains(math.degrees(ref)) for k in j.keep_out), math.degrees(ref)
+
+
+def test_what_a_move_swept_before_a_pause_counts_as_covered() -> None:
+    runner, _ = started(example(hold_s=0.0))
+    t, _, _ = fly(runner, 0.0, 4.0)  # part of the first move
+    assert isinstance(runner.step, Move)
+    before = runner.covered_deg(t)
+    assert before > 1.0
+    runner.pause(t, "operator")
+    assert runner.covered_deg(t + 5.0) == pytest.approx(before)
+    phi = runner.reference.at(t)[0]
+    runner.resume(phi, t + 5.0)
+    assert runner.covered_deg(t + 5.0) == pytest.approx(before)
+    fly(runner, t + 5.0, t + 6.0)
+    assert runner.covered_deg(t + 6.0) > before
