@@ -435,16 +435,23 @@ class InspectionLoop:
         it to fly next. Refused with the first reason, naming the segment and the angle
         (guard keep-out, envelope or hold), or, while a job runs, with guard job. Its events
         (the STATUSTEXT, the resume file) go out with the next sample's."""
-        cfg, machine = self.cfg, self.machine
+        refusal = self._check_job(job)
+        if refusal is not None:
+            return refusal
+        return self.machine.request_job_load(JobRunner(job, (), self.payload_timeout_s))
+
+    def _check_job(self, job: JobFile) -> Decision | None:
+        """job_plan.check_job as load_job describes it: None when the job may be flown."""
+        cfg, p = self.cfg, self.machine.p
         try:
-            check_job(job, model_for_pipe(cfg, job), machine.p.contact_push_n,
-                      machine.p.plan_accel, clearance_deg=cfg.inspection.tracking_bound_deg,
+            check_job(job, model_for_pipe(cfg, job), p.contact_push_n, p.plan_accel,
+                      clearance_deg=cfg.inspection.tracking_bound_deg,
                       hold_limit_nm=hold_limit(cfg))
         except JobRefusedError as exc:
             return deny(Guard(exc.check), str(exc).split(": ", 1)[1])
         except ConfigError as exc:  # a job this vehicle cannot be placed on (its gear)
             return deny(Guard.PIPE, str(exc))
-        return machine.request_job_load(JobRunner(job, (), self.payload_timeout_s))
+        return None
 
     def payload_answer(self, stop: int, answer: str) -> list[LoopEvent]:
         """The payload answered the trigger of `stop` (the shell matched it), or did not:
@@ -461,6 +468,12 @@ class InspectionLoop:
         if saved is None or saved.job is None:
             return
         sj = saved.job
+        # checked again: the configuration may have changed since it was loaded
+        refusal = self._check_job(sj.job)
+        if refusal is not None:
+            self.machine.events.append(Say(MAV_SEVERITY_WARNING, f"JOB: the saved job is "
+                                                                 f"dropped: {refusal.reason}"))
+            return
         runner = JobRunner(sj.job, sj.done, self.payload_timeout_s)
         if sj.state in ACTIVE:
             runner.refuse(sj.why or "the companion restarted")

@@ -263,3 +263,12 @@ def test_a_stopped_stream_pauses_the_job_which_is_resumed_from_i_only() -> None:
     assert f.command(MAV_CMD_JOB_START).guard is Guard.STOPPED
     assert f.command(MAV_CMD_JOB_CONTROL, JobControl.RESUME).guard is Guard.STOPPED
     assert f.loop.resume_state().job.state is JobState.PAUSED
+
+
+def test_a_saved_job_the_configuration_now_refuses_is_dropped_with_the_reason() -> None:
+    loop = InspectionLoop.build(config.load("paper"), SETTINGS)  # its 15 deg bound: refused
+    loop.resume_from(ResumeState(None, None, None, False, None,
+                                 SavedJob(example(), (0,), JobState.RUNNING)))
+    assert loop.machine.job is None
+    [say] = [e for e in loop.machine.events if isinstance(e, Say)]
+    assert say.text.startswith("JOB: the saved job is dropped: keep-out: segment 0 at ")

@@ -27,7 +27,7 @@ KEY = bytes(range(32))
 class Harness:
     def __init__(self, tmp: Path, sysid: int = 7, signing: bool = False,
                  heartbeat_timeout_s: float = 3.0, extra: dict[str, object] | None = None,
-                 settings_file: Path | None = None) -> None:
+                 settings_file: Path | None = None, vehicle: str | None = None) -> None:
         self.ap_port, self.gcs_port = free_port(), free_port()
         overrides: dict[str, object] = {
             "link.autopilot_url": f"udpin:127.0.0.1:{self.ap_port}",
@@ -42,7 +42,8 @@ class Harness:
             keyfile.write_bytes(KEY)
             keyfile.chmod(0o600)
             overrides["link.signing_key_file"] = str(keyfile)
-        self.node = Node(companion_settings.load(settings_file, overrides), config.load())
+        self.node = Node(companion_settings.load(settings_file, overrides),
+                         config.load(vehicle))
         self.thread = threading.Thread(target=self.node.run, daemon=True)
         self.thread.start()
         self.ap = FakeAutopilot(self.ap_port, sysid=sysid).start()

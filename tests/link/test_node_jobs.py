@@ -44,7 +44,8 @@ def _started(tmp: Path, camera_answers: bool = True, **payload: object) -> tuple
     resume_file.write(state, ResumeState(None, None, None, False, None,
                                          SavedJob(_job(), (), JobState.LOADED)))
     h = Harness(tmp, extra={"state_file": str(state),
-                            **{f"payload.{k}": v for k, v in payload.items()}})
+                            **{f"payload.{k}": v for k, v in payload.items()}},
+                vehicle="tuned")  # the paper's tracking bound does not fit the example
     h.ap.camera_answers = camera_answers
     gcs = Gcs(h.gcs_port)
     time.sleep(0.7)  # static for the guard
