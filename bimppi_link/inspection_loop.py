@@ -46,7 +46,8 @@ from .events import (
     deny,
 )
 from .job import JobFile
-from .job_plan import JobRefusedError, check_job, hold_limit, model_for_pipe
+from .job_plan import JobRefusedError, check_job, check_moves, hold_limit, model_for_pipe
+from .job_plan import Step as JobStep
 from .job_runner import ACTIVE, JobRunner
 from .modes import SUPERVISED_STATES, ModeManager, Setpoint, State, Telemetry, params_from
 from .pipeline import InspectionOutput, InspectionPipeline
@@ -438,7 +439,19 @@ class InspectionLoop:
         refusal = self._check_job(job)
         if refusal is not None:
             return refusal
-        return self.machine.request_job_load(JobRunner(job, (), self.payload_timeout_s))
+        return self.machine.request_job_load(self._runner(job, ()))
+
+    def _runner(self, job: JobFile, done: Sequence[int]) -> JobRunner:
+        """A runner whose starts and resumes also check their path (the way from the
+        vehicle to the next stop included) against the envelope at the contact push and
+        the hold limit; job_plan.resume keeps that way out of the sectors."""
+        cfg, p = self.cfg, self.machine.p
+        model, limit = model_for_pipe(cfg, job), hold_limit(cfg)
+
+        def check(path: Sequence[JobStep]) -> None:
+            check_moves(path, job.keep_out, model, p.contact_push_n, hold_limit_nm=limit)
+
+        return JobRunner(job, done, self.payload_timeout_s, check)
 
     def _check_job(self, job: JobFile) -> Decision | None:
         """job_plan.check_job as load_job describes it: None when the job may be flown."""
@@ -474,7 +487,7 @@ class InspectionLoop:
             self.machine.events.append(Say(MAV_SEVERITY_WARNING, f"JOB: the saved job is "
                                                                  f"dropped: {refusal.reason}"))
             return
-        runner = JobRunner(sj.job, sj.done, self.payload_timeout_s)
+        runner = self._runner(sj.job, sj.done)
         if sj.state in ACTIVE:
             runner.refuse(sj.why or "the companion restarted")
         self.machine.job = runner

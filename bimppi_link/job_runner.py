@@ -18,7 +18,7 @@ a dwell with its hold counted afresh.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 from .events import MachineEvent, PersistJob, Say, StopRecorded, TriggerPayload
 from .gcs.coverage import StopRecord, covered_deg, merge_arcs
@@ -54,13 +54,17 @@ class JobRunner:
     operator, the supervisor and the autopilot's HOLD ask."""
 
     def __init__(self, job: JobFile, done: Iterable[int] = (),
-                 payload_timeout_s: float = 5.0) -> None:
+                 payload_timeout_s: float = 5.0,
+                 check: Callable[[Sequence[Step]], None] | None = None) -> None:
         if not (math.isfinite(payload_timeout_s) and payload_timeout_s > 0.0):
             raise ValueError(f"payload_timeout_s must be > 0, got {payload_timeout_s!r}")
         self.job = job
         self.stops: tuple[Stop, ...] = stops(job.job)
         self.done: list[int] = list(dict.fromkeys(done))  # stop indices, in the order done
         self.payload_timeout_s = payload_timeout_s
+        # raises job_plan.JobRefusedError for a path (the way to the next stop and the rest)
+        # that cannot be flown: the checks a start or a resume adds to job_plan.resume's
+        self.check = check
         self.state = JobState.LOADED
         self.paused_by_supervisor = False  # only a supervisor's pause ends by recovery
         self.why = ""  # the last pause's or abort's reason
@@ -92,6 +96,14 @@ class JobRunner:
         if isinstance(self.step, Move) and self.state is JobState.RUNNING:
             arcs.append((ref.start, ref.at(t)[0]))
         return covered_deg(merge_arcs((math.degrees(a), math.degrees(b)) for a, b in arcs))
+
+    def again(self) -> JobRunner:
+        """The same job, none of its stops done, to be flown again."""
+        return JobRunner(self.job, (), self.payload_timeout_s, self.check)
+
+    def check_path(self, steps: Sequence[Step]) -> None:
+        if self.check is not None:
+            self.check(steps)
 
     # --- the job's life ------------------------------------------------------------------
     def start(self, steps: Sequence[Step], phi: float, t: float) -> list[MachineEvent]:

@@ -979,7 +979,7 @@ class ModeManager:
             return refusal
         assert runner is not None
         if runner.state is not JobState.LOADED:
-            self.job = runner = JobRunner(runner.job, (), runner.payload_timeout_s)
+            self.job = runner = runner.again()
         return self._fly_job(runner, tel, "started")
 
     def request_job_control(self, action: float, tel: Telemetry) -> Decision:
@@ -1024,6 +1024,7 @@ class ModeManager:
         the next one enters no keep-out sector (or the job is refused)."""
         try:
             path = resume(runner.job, runner.done, tel.phi, self.p.plan_accel)
+            runner.check_path(path.steps)
         except JobRefusedError as exc:
             return deny(Guard(exc.check), str(exc).split(": ", 1)[1])
         self.state = State.JOB
@@ -1042,6 +1043,7 @@ class ModeManager:
         assert runner is not None
         try:
             path = resume(runner.job, runner.done, tel.phi, self.p.plan_accel)
+            runner.check_path(path.steps)
         except JobRefusedError as exc:
             self.events.extend(runner.refuse(f"resume refused: {exc}"))
             self._text(MAV_SEVERITY_NOTICE, f"resumed in INSPECT: holding "

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 import yaml
 
-from bimppi_link import config, job
+from bimppi_link import config, job, job_plan
 from bimppi_link.events import Guard, PersistJob, Say, StopRecorded, TriggerPayload
 from bimppi_link.inspection_loop import AttitudeSample, InspectionLoop, ResumeState, SavedJob
 from bimppi_link.link import settings as companion_settings
@@ -272,3 +272,22 @@ def test_a_saved_job_the_configuration_now_refuses_is_dropped_with_the_reason() 
     assert loop.machine.job is None
     [say] = [e for e in loop.machine.events if isinstance(e, Say)]
     assert say.text.startswith("JOB: the saved job is dropped: keep-out: segment 0 at ")
+
+
+def test_a_start_checks_its_path_from_the_vehicle_against_the_envelope() -> None:
+    f = in_i()
+    f.loop.load_job(example())
+    runner = f.loop.machine.job
+    assert runner is not None and runner.check is not None
+    runner.check(job_plan.resume(example(), (), 0.0, math.radians(1.5)).steps)  # flyable
+    checked: list[Any] = []
+
+    def refuse(path: Any) -> None:
+        checked.append(path)
+        raise job_plan.JobRefusedError("envelope", None, 123.0, "too much torque")
+
+    runner.check = refuse
+    decision = f.command(MAV_CMD_JOB_START)
+    assert decision.guard is Guard.ENVELOPE
+    assert decision.reason == "envelope: resume at 123.0 deg: too much torque"
+    assert checked and f.loop.machine.state is State.I and runner.state is JobState.LOADED
