@@ -466,6 +466,11 @@ class InspectionLoop:
             return deny(Guard.PIPE, str(exc))
         return None
 
+    def clear_job(self) -> Decision:
+        """Forget the loaded (or paused, done, aborted) job; refused with guard job while it
+        runs. Its events go out with the next sample's, as load_job's."""
+        return self.machine.request_job_clear()
+
     def payload_answer(self, stop: int, answer: str) -> list[LoopEvent]:
         """The payload answered the trigger of `stop` (the shell matched it), or did not:
         the stop is recorded with `answer`."""

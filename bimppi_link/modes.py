@@ -949,6 +949,17 @@ class ModeManager:
         self._text(MAV_SEVERITY_INFO, f"JOB: loaded{name}, {runner.total} stops")
         return ACCEPTED
 
+    def request_job_clear(self) -> Decision:
+        """Forget the job (MISSION_CLEAR_ALL); refused while it runs or is paused in
+        I-JOB."""
+        if self.state is State.JOB:
+            return deny(Guard.JOB, "a job runs: abort it before clearing it")
+        if self.job is not None:
+            self.job = None
+            self.events.append(PersistJob())
+            self._text(MAV_SEVERITY_INFO, "JOB: cleared")
+        return ACCEPTED
+
     def _guard_job_state(self) -> Decision | None:
         """Where a job may start or be resumed from: I, like a plan."""
         if self.state is State.JOB:

@@ -291,3 +291,16 @@ def test_a_start_checks_its_path_from_the_vehicle_against_the_envelope() -> None
     assert decision.guard is Guard.ENVELOPE
     assert decision.reason == "envelope: resume at 123.0 deg: too much torque"
     assert checked and f.loop.machine.state is State.I and runner.state is JobState.LOADED
+
+
+def test_a_job_is_cleared_unless_it_runs() -> None:
+    f = in_i()
+    assert f.loop.clear_job().accepted  # nothing loaded: a no-op
+    f.loop.load_job(example())
+    f.command(MAV_CMD_JOB_START)
+    f.fly(1.0)
+    assert f.loop.clear_job().guard is Guard.JOB
+    f.command(MAV_CMD_JOB_CONTROL, JobControl.ABORT)
+    assert f.loop.clear_job().accepted
+    assert f.loop.machine.job is None and f.loop.resume_state().job is None
+    assert any(isinstance(e, Say) and e.text == "JOB: cleared" for e in f.loop.machine.events)
