@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import math
 
-from sitl_helpers import make_config
+from sitl_helpers import arm_past_delay, make_config, pressing_in_reverse
 
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
+    ARMING_DELAY_S,
     RC_CHANNEL_ROLL,
     RC_CHANNEL_THROTTLE,
     CopterMode,
@@ -20,18 +21,9 @@ from sitl.physics import Contact
 from sitl.sim import SimVehicle
 
 # bottom-top-start up to the push on the underside, then the receiver's link goes
-REVERSE_SCENARIO = """\
-name: rc-loss-in-reverse
-duration_s: 14
-start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}
-steps:
-  - {at: 1.0, arm: true}
-  - {after: 2.5, rc: {throttle: 1540}}
-  - {after: 0.8, rc: {throttle: 1490}}
-  - {when_contact: pipe, rc: {throttle: 1620}}
-  - {after: 2.0, rc_lost: true, note: the receiver's link goes}
-  - {after: 0.5, rc: {throttle: 1000}, note: "stale: the vehicle must not see it"}
-"""
+REVERSE_SCENARIO = pressing_in_reverse(
+    "rc-loss-in-reverse", 14, "{after: 2.0, rc_lost: true, note: the receiver's link goes}",
+    '{after: 0.5, rc: {throttle: 1000}, note: "stale: the vehicle must not see it"}')
 
 
 def texts(v: SimVehicle) -> list[str]:
@@ -69,7 +61,8 @@ def test_rc_loss_in_inspect_continues() -> None:
     v = SimVehicle(make_config(), 0, None)
     ap = v.autopilot
     ap.arm(True, v.t_us, force=True)
-    for k in range(40):  # the companion's stream, enough for the entry rule
+    # the companion's stream past the arming delay (inside it every failsafe disarms)
+    for k in range(round(ARMING_DELAY_S * 1e6 / v.tick_us) + 40):
         ap.on_frame(v.t_us, 1, 1, ACTUATOR_GROUP, 10_000 + v.t_us, [-0.6] * 4 + [0] * 4)
         v.tick()
         del k
@@ -83,13 +76,13 @@ def test_rc_loss_in_inspect_continues() -> None:
 def test_rc_loss_in_a_stock_mode_lands_or_disarms_when_landed() -> None:
     v = SimVehicle(make_config(), 0, None)
     ap = v.autopilot
-    ap.arm(True, v.t_us, force=True)
+    arm_past_delay(v)
     ap.land_complete = False  # flying
     ap.set_rc_lost(True)
     assert ap.mode == CopterMode.LAND and ap.armed
     assert "Radio Failsafe" in texts(v)
     v2 = SimVehicle(make_config(), 0, None)
-    v2.autopilot.arm(True, v2.t_us, force=True)  # armed on the ground: landed
+    arm_past_delay(v2)  # armed on the ground: landed
     v2.autopilot.set_rc_lost(True)
     assert not v2.autopilot.armed
     assert "Radio Failsafe - Disarming" in texts(v2)
