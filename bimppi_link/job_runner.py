@@ -110,6 +110,7 @@ class JobRunner:
         """Fly `steps` (job_plan.resume's, the stops done left out) from now."""
         self.steps = tuple(steps)
         self.index = -1
+        self._trigger = None  # a trigger still unanswered is not this path's: asked again
         self.state = JobState.RUNNING
         self.paused_by_supervisor = False
         self.why = ""

@@ -202,3 +202,16 @@ def test_what_a_move_swept_before_a_pause_counts_as_covered() -> None:
     assert runner.covered_deg(t + 5.0) == pytest.approx(before)
     fly(runner, t + 5.0, t + 6.0)
     assert runner.covered_deg(t + 6.0) > before
+
+
+def test_a_start_over_a_trigger_still_unanswered_triggers_the_stop_again() -> None:
+    j = example(hold_s=0.0)
+    runner, _ = started(j, payload_timeout_s=3.0)
+    t, events, _ = fly(runner, 0.0, 0.5, answer=False)
+    assert TriggerPayload(0, 1) in events and runner.waiting_for_payload
+    runner.pause(t, "stream stopped")
+    runner.start(job_plan.resume(j, runner.done, 0.0, ACCEL).steps, 0.0, t + 10.0)
+    assert not runner.waiting_for_payload
+    _, events, _ = fly(runner, t + 10.0, t + 10.5, answer=False)
+    assert TriggerPayload(0, 1) in events
+    assert not [e for e in events if isinstance(e, StopRecorded)]  # not an old timeout
