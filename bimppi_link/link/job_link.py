@@ -14,7 +14,7 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
-from ..events import ACCEPTED, Decision, Guard, deny, refusal_text
+from ..events import Decision, Guard, refusal_text
 from ..inspection_loop import InspectionLoop
 from ..job_transfer import (
     JobReceiver,
@@ -41,50 +41,13 @@ LOAD_NAME = "JOB_LOAD"  # how refusals of a transfer are named ("JOB_LOAD refuse
 CLEAR_NAME = "JOB_CLEAR"
 MISSION_MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_CLEAR_ALL")
 
-# --- Until the companion flies jobs (issue 13) ---------------------------------------------
-# The inspection loop's job interface: load_job(job) -> Decision (checks and keeps the job)
-# and clear_job() -> Decision (forgets a loaded job that is not running). Where the loop
-# does not have them yet, these stand in: every job is refused, so that the transfer and
-# its refusal path work end to end. This block is the only place that knows; it goes when
-# the loop has both.
-JOBS_NOT_FLOWN = "jobs not yet flown by this companion"
-CANNOT_CLEAR = "this companion cannot clear a job by MISSION_CLEAR_ALL: abort it"
-
-
-def _jobs_not_flown(_loop: InspectionLoop, _job: Any) -> Decision:
-    return deny(Guard.STATE, JOBS_NOT_FLOWN)
-
-
-def _nothing_to_clear(_loop: InspectionLoop) -> Decision:
-    return ACCEPTED  # the stand-in load_job never keeps a job
-
-
-def _cannot_clear(_loop: InspectionLoop) -> Decision:
-    return deny(Guard.STATE, CANNOT_CLEAR)  # a loop that keeps jobs must say whether it may
-
-
-def install_stand_ins(loop_class: type) -> None:
-    """Give `loop_class` the job methods it lacks (a clear that says yes only where the
-    stand-in load keeps nothing)."""
-    if not hasattr(loop_class, "load_job"):
-        loop_class.load_job = _jobs_not_flown  # type: ignore[attr-defined]
-        if not hasattr(loop_class, "clear_job"):
-            loop_class.clear_job = _nothing_to_clear  # type: ignore[attr-defined]
-    elif not hasattr(loop_class, "clear_job"):
-        loop_class.clear_job = _cannot_clear  # type: ignore[attr-defined]
-
-
-install_stand_ins(InspectionLoop)
-# --- end of the stand-in -------------------------------------------------------------------
-
-
 def mission_result(decision: Decision) -> MissionResult:
     """The MISSION_ACK for the loop's answer: DENIED while it cannot take a job now (a job
     or plan runs), INVALID when the job itself is refused."""
     if decision.accepted:
         return MissionResult.ACCEPTED
     if decision.result == MAV_RESULT_TEMPORARILY_REJECTED or \
-            decision.guard in (Guard.BUSY, Guard.PLAN):
+            decision.guard in (Guard.BUSY, Guard.PLAN, Guard.JOB):
         return MissionResult.DENIED
     return MissionResult.INVALID
 

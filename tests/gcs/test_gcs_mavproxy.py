@@ -95,9 +95,9 @@ def test_jobs_in_real_mavproxy(tmp_path: Path) -> None:
     from bimppi_link.protocol import (
         MAV_CMD_JOB_CONTROL,
         MAV_CMD_JOB_START,
+        CompanionValue,
         JobControl,
         JobState,
-        JobValue,
         MissionResult,
     )
 
@@ -106,8 +106,8 @@ def test_jobs_in_real_mavproxy(tmp_path: Path) -> None:
     bad.write_text(example.read_text().replace("diameter_m: 0.16", "diameter_m: 0.5"))
     refusals = iter([(MissionResult.ACCEPTED, None),
                      (MissionResult.DENIED, "JOB_LOAD refused: busy: a job is running")])
-    values = {JobValue.STATE: float(JobState.LOADED), JobValue.DONE: 0.0,
-              JobValue.STOPS: 12.0, JobValue.COVERED: 0.0}
+    values = {CompanionValue.JOB_STATE: float(JobState.LOADED), CompanionValue.JOB_DONE: 0.0,
+              CompanionValue.JOB_STOPS: 12.0, CompanionValue.JOB_COVERED: 0.0}
     with FakeCompanion(job_policy=lambda _j: next(refusals), values=values) as fake:
         out = run_mavproxy(fake.url, ["bimppi job status", "bimppi set statusperiod 0.5",
                                       f"bimppi job load {bad}", f"bimppi job load {example}",

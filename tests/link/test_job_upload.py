@@ -36,7 +36,16 @@ def station(harness: Harness, sysid: int = 255) -> GcsConnection:
     return conn
 
 
-def test_the_example_job_travels_and_the_companion_answers(harness: Harness) -> None:
+def test_the_example_job_travels_and_the_companion_answers(tmp_path: Path) -> None:
+    # tuned, as shipped: the paper's 15 deg tracking bound does not fit the example's gaps
+    harness = Harness(tmp_path, vehicle="tuned")
+    try:
+        _upload_the_example(harness)
+    finally:
+        harness.close()
+
+
+def _upload_the_example(harness: Harness) -> None:
     loaded: list[job.JobFile] = []
     real = InspectionLoop.load_job  # type: ignore[attr-defined]
 
@@ -55,12 +64,11 @@ def test_the_example_job_travels_and_the_companion_answers(harness: Harness) -> 
     assert loaded[0].pipe == sent.pipe and loaded[0].job == sent.job
     assert [k.label for k in loaded[0].keep_out] == ["keep-out 88..118 deg (keep-out 1)",
                                                      "keep-out 242..272 deg (keep-out 2)"]
-    # This companion does not fly jobs yet: the refusal comes back with its reason.
-    assert real is job_link._jobs_not_flown, "the loop flies jobs now: assert acceptance"
-    assert verdict.exit_code == ExitCode.DENIED
-    assert verdict.result == MissionResult.INVALID
-    assert verdict.summary == ("job load 'two supports, twelve stops' (12 stops): INVALID: "
-                               "JOB_LOAD refused: state: " + job_link.JOBS_NOT_FLOWN)
+    # The companion checked it (keep-out, envelope, hold) and keeps it: ACCEPTED, exit 0.
+    assert verdict.exit_code == ExitCode.ACCEPTED, verdict.summary
+    assert verdict.result == MissionResult.ACCEPTED
+    kept = harness.node.loop.machine.job
+    assert kept is not None and kept.total == 12  # the loop keeps it, to fly next
 
 
 def test_a_station_the_gate_refuses_gets_denied_with_the_reason(harness: Harness) -> None:
@@ -226,28 +234,6 @@ def test_what_the_loops_answer_becomes() -> None:
         MissionResult.INVALID
 
 
-def test_the_stand_ins_fill_only_what_the_loop_lacks() -> None:
-    class Bare:
-        pass
-
-    class Keeps:
-        def load_job(self, _job: object) -> object:
-            return "kept"
-
-    class Both(Keeps):
-        def clear_job(self) -> object:
-            return "cleared"
-
-    for cls in (Bare, Keeps, Both):
-        job_link.install_stand_ins(cls)
-    assert Bare().load_job(None).why == job_link.JOBS_NOT_FLOWN  # type: ignore[attr-defined]
-    assert Bare().clear_job().accepted  # type: ignore[attr-defined]  # nothing is ever kept
-    assert Keeps().load_job(None) == "kept"
-    # A loop that keeps jobs but cannot clear them: no ACCEPTED for a job still there.
-    assert Keeps().clear_job().why == job_link.CANNOT_CLEAR  # type: ignore[attr-defined]
-    assert Both().clear_job() == "cleared"
-
-
 def test_bimppi_gcs_job_load_against_a_real_node_that_accepts(
         harness: Harness, capsys: pytest.CaptureFixture[str]) -> None:
     """The command line through the real node's shell, with a loop that takes the job (the
@@ -262,3 +248,16 @@ def test_bimppi_gcs_job_load_against_a_real_node_that_accepts(
     assert "job load 'two supports, twelve stops' (12 stops): ACCEPTED" in \
         capsys.readouterr().out
     assert len(taken) == 1 and taken[0].job == job.load(EXAMPLE).job
+
+
+def test_a_job_the_companion_cannot_fly_comes_back_refused_with_its_reason(
+        harness: Harness) -> None:
+    # The harness's companion flies the paper's weights: its 15 deg tracking bound, the
+    # clearance a move keeps from a sector, does not fit between the example's end stops
+    # and its supports (docs/jobs.md).
+    with station(harness) as conn:
+        verdict = conn.run_upload(job.load(EXAMPLE))
+    assert verdict.exit_code == ExitCode.DENIED
+    assert verdict.result == MissionResult.INVALID
+    assert verdict.reason.startswith("JOB_LOAD refused: keep-out: segment 0 at "), verdict.reason
+    assert "keep-out 88..118 deg (keep-out 1) or its 15 deg clearance" in verdict.reason
