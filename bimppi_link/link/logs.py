@@ -90,10 +90,27 @@ class _JournalFormatter(logging.Formatter):
         return f"<{prio}>{record.getMessage()}"
 
 
+class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
+    """Writes to whatever sys.stderr is when a record comes, not to the stream it was when
+    the handler was made: a program run in-process (a test's captured stderr, closed
+    since) must not leave a handler that fails on every later record."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property  # type: ignore[override]
+    def stream(self) -> Any:
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value: Any) -> None:
+        pass  # always the present sys.stderr
+
+
 def setup_stderr_logging(verbose: bool = False) -> None:
     root = logging.getLogger("bimppi")
     root.handlers.clear()
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _StderrHandler()
     if under_systemd():
         handler.setFormatter(_JournalFormatter())
     else:
