@@ -2,8 +2,8 @@
 killed (SIGKILL) and restarted mid-job, judged from the SITL's own records, with the job's
 coverage report.
 
-The job reaches the companion as a saved, loaded job in its resume file (docs/jobs.md,
-"Restart"), written before it starts; the ground station starts it with MAV_CMD_JOB_START.
+The ground station uploads the job to the companion by the mission protocol, as `bimppi gcs
+job load` does (docs/jobs.md), and starts it with MAV_CMD_JOB_START once the companion is in I.
 After the stop `kill_after_stop` is recorded, the companion is killed and started again: it
 takes the vehicle over in INSPECT and goes on at the next undone stop. The verdict
 (`judge_job`, pure) is the SITL's: every stop captured once by its camera, each capture at
@@ -24,12 +24,11 @@ from typing import Any
 
 from . import job as job_file
 from .demo_scenario import scenario_yaml
+from .gcs.commands import ExitCode
 from .gcs.coverage import StopRecord, read_stops_csv
 from .harness import NODE, Session, echo_print, raw_command
-from .inspection_loop import ResumeState, SavedJob
-from .link import resume_file
 from .link.node import STOPS_CSV
-from .protocol import MAV_CMD_JOB_START, MAV_RESULT_ACCEPTED, JobState, Regime
+from .protocol import MAV_CMD_JOB_START, MAV_RESULT_ACCEPTED, Regime
 from .run_metrics import read_all_samples
 from .schema import ConfigError
 
@@ -93,15 +92,12 @@ def run_job_demo(job_path: Path, out: Path | None = None, *, vehicle_config: str
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / "scenario.yaml"  # on the pipe top; the stick up once in INSPECT
     scenario.write_text(scenario_yaml("full"), encoding="utf-8")
-    resume_file.write(out / "companion" / "state.json",
-                      ResumeState(None, None, None, False, None,
-                                  SavedJob(job, (), JobState.LOADED)))
     say(f"bimppi demo --job: {job.name or job_path} ({total} stops), the companion killed "
         f"after stop {kill_at}; SITL speedup {speedup:g}; output {out}")
     s = Session(out, scenario=scenario, seed=seed, speedup=speedup,
                 vehicle_config=vehicle_config, lockstep_s=lockstep_s)
     try:
-        problem = _fly(s, total, kill_at, say)
+        problem = _fly(s, job, total, kill_at, say)
     finally:
         s.close()
     stops_csv = s.log_dir / STOPS_CSV
@@ -123,10 +119,15 @@ def run_job_demo(job_path: Path, out: Path | None = None, *, vehicle_config: str
     return result
 
 
-def _fly(s: Session, total: int, kill_at: int, say: Callable[[str], None]) -> str:
+def _fly(s: Session, job: job_file.JobFile, total: int, kill_at: int,
+         say: Callable[[str], None]) -> str:
     """The ground station's part: '' or what went wrong."""
     if not s.wait_node_up():
         return "the companion did not come up (no HEARTBEAT)"
+    verdict = s.gcs.upload_job(job, timeout=s.wall(30))  # as `bimppi gcs job load`
+    if verdict is None or verdict.exit_code != ExitCode.ACCEPTED:
+        return verdict.summary if verdict is not None else "job load: no answer"
+    say(verdict.summary)
     ok, why = s.arm()
     if not ok:
         return why

@@ -20,8 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from .events import Guard, guard_of_refusal
-from .gcs.commands import Command, TextAssembler, mode_command, plan_command
+from .gcs.commands import Command, TextAssembler, Verdict, mode_command, plan_command
 from .gcs.connection import GcsConnection
+from .gcs.job_upload import UploadTracker
+from .gcs.job_upload import send as send_upload
 from .processes import Proc, free_udp_port, loopback, start_node, start_sitl
 from .protocol import (
     AUTOPILOT_COMPID,
@@ -96,6 +98,7 @@ class GroundStation:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.echo = echo_print if os.environ.get("BIMPPI_DEMO_VERBOSE") else None
+        self._upload: UploadTracker | None = None  # a job upload the reader feeds
         self._thread = threading.Thread(target=self._run, daemon=True, name="gcs")
         self._thread.start()
 
@@ -124,6 +127,9 @@ class GroundStation:
         kind = m.get_type()
         comp = m.get_srcComponent()
         with self._lock:
+            if self._upload is not None and who == NODE:
+                send_upload(self.links[NODE].conn.mav, self.sysid,
+                            self._upload.feed(m, time.monotonic()))
             s = self.seen
             if kind == "HEARTBEAT":
                 if comp == COMPANION_COMPID:
@@ -150,6 +156,26 @@ class GroundStation:
                 s.named[str(m.name)] = float(m.value)
             elif kind == "NAMED_VALUE_INT" and comp == AUTOPILOT_COMPID:
                 s.ap_counters[str(m.name)] = int(m.value)
+
+    def upload_job(self, job: Any, timeout: float) -> Verdict | None:
+        """`job` (a job.JobFile) to the companion by the mission protocol, as `bimppi gcs
+        job load` sends it; the reader thread feeds the upload every message of the link.
+        The companion's verdict, None if it had none within `timeout` (wall s)."""
+        link = self.links[NODE]
+        tracker = UploadTracker(job, self.sysid, link.sysid, require_signed=link.signing)
+        with self._lock:
+            self._upload = tracker
+            send_upload(link.conn.mav, self.sysid, tracker.start(time.monotonic()))
+        end = time.monotonic() + timeout
+        try:
+            while tracker.verdict is None and time.monotonic() < end:
+                time.sleep(IDLE_SLEEP_S)
+                with self._lock:
+                    send_upload(link.conn.mav, self.sysid, tracker.poll(time.monotonic()))
+        finally:
+            with self._lock:
+                self._upload = None
+        return tracker.verdict
 
     def texts(self, who: str | None = None, since: float = 0.0) -> list[str]:
         with self._lock:

@@ -1,8 +1,8 @@
 """End to end: the example job (two supports, twelve stops) flown by the companion process
 on the SITL vehicle process, the companion SIGKILLed mid-job and restarted.
 
-The job reaches the companion as a saved, loaded-but-not-started job in its resume file
-(written before it starts), and is started from the ground station with MAV_CMD_JOB_START.
+The ground station uploads the job by the mission protocol (as `bimppi gcs job load`) and
+starts it with MAV_CMD_JOB_START.
 Judged from the SITL's own records: its truth log (the true roll never inside a keep-out
 sector, before, during and after the restart), its camera's captures (one per stop, each
 at the stop within the dwell tolerance), and the companion's stops CSV (every stop once).
@@ -22,10 +22,9 @@ import yaml
 
 from bimppi_link import job
 from bimppi_link.demo_scenario import scenario_yaml
+from bimppi_link.gcs.commands import ExitCode
 from bimppi_link.harness import NODE, raw_command
-from bimppi_link.inspection_loop import ResumeState, SavedJob
-from bimppi_link.link import resume_file
-from bimppi_link.protocol import MAV_CMD_JOB_START, MAV_RESULT_ACCEPTED, JobState, Regime
+from bimppi_link.protocol import MAV_CMD_JOB_START, MAV_RESULT_ACCEPTED, Regime
 from sitl.camera import captures_in_log
 from sitl.truthlog import rows
 
@@ -41,14 +40,12 @@ def _example() -> job.JobFile:
 def test_the_example_job_survives_a_companion_kill_without_entering_a_keep_out_sector(
         tmp_path: Path, session_factory: Any) -> None:
     j = _example()
-    # the session's first run folder: its companion reads <log dir>/state.json at start
-    resume_file.write(tmp_path / "run0" / "companion" / "state.json",
-                      ResumeState(None, None, None, False, None,
-                                  SavedJob(j, (), JobState.LOADED)))
     scenario = tmp_path / "scenario.yaml"  # on the pipe top; the stick up once in INSPECT
     scenario.write_text(scenario_yaml("full"), encoding="utf-8")
     s = session_factory(vehicle_config=str(TUNED), scenario=scenario)
     assert s.wait_node_up(), s.node.tail()
+    verdict = s.gcs.upload_job(j, timeout=s.wall(30))
+    assert verdict is not None and verdict.exit_code == ExitCode.ACCEPTED, verdict
     ok, why = s.arm()
     assert ok, why
     result, why = s.request_regime(Regime.I, timeout=s.wall(20))
