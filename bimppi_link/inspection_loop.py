@@ -138,6 +138,7 @@ class SavedJob:
     done: tuple[int, ...]
     state: JobState
     why: str = ""
+    swept: tuple[tuple[float, float], ...] = ()  # rad, the arcs covered before (coverage)
 
 
 @dataclass(frozen=True, slots=True)
@@ -441,7 +442,8 @@ class InspectionLoop:
             return refusal
         return self.machine.request_job_load(self._runner(job, ()))
 
-    def _runner(self, job: JobFile, done: Sequence[int]) -> JobRunner:
+    def _runner(self, job: JobFile, done: Sequence[int],
+                swept: Sequence[tuple[float, float]] = ()) -> JobRunner:
         """A runner whose starts and resumes also check their path (the way from the
         vehicle to the next stop included) against the envelope at the contact push and
         the hold limit; job_plan.resume keeps that way out of the sectors."""
@@ -451,7 +453,7 @@ class InspectionLoop:
         def check(path: Sequence[JobStep]) -> None:
             check_moves(path, job.keep_out, model, p.contact_push_n, hold_limit_nm=limit)
 
-        return JobRunner(job, done, self.payload_timeout_s, check)
+        return JobRunner(job, done, self.payload_timeout_s, check, swept)
 
     def _check_job(self, job: JobFile) -> Decision | None:
         """job_plan.check_job as load_job describes it: None when the job may be flown."""
@@ -492,7 +494,7 @@ class InspectionLoop:
             self.machine.events.append(Say(MAV_SEVERITY_WARNING, f"JOB: the saved job is "
                                                                  f"dropped: {refusal.reason}"))
             return
-        runner = self._runner(sj.job, sj.done)
+        runner = self._runner(sj.job, sj.done, sj.swept)
         if sj.state in ACTIVE:
             runner.refuse(sj.why or "the companion restarted")
         self.machine.job = runner
@@ -507,7 +509,8 @@ class InspectionLoop:
         runner = m.job
         job = None
         if runner is not None and runner.state in (JobState.LOADED, *ACTIVE):
-            job = SavedJob(runner.job, tuple(runner.done), runner.state, runner.why)
+            job = SavedJob(runner.job, tuple(runner.done), runner.state, runner.why,
+                           runner.swept(self.tel.t))
         return ResumeState(self.sysid, self.last_boot_ms, phi if math.isfinite(phi) else None,
                            m.streaming, plan, job)
 

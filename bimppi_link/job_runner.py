@@ -55,7 +55,8 @@ class JobRunner:
 
     def __init__(self, job: JobFile, done: Iterable[int] = (),
                  payload_timeout_s: float = 5.0,
-                 check: Callable[[Sequence[Step]], None] | None = None) -> None:
+                 check: Callable[[Sequence[Step]], None] | None = None,
+                 swept: Iterable[tuple[float, float]] = ()) -> None:
         if not (math.isfinite(payload_timeout_s) and payload_timeout_s > 0.0):
             raise ValueError(f"payload_timeout_s must be > 0, got {payload_timeout_s!r}")
         self.job = job
@@ -73,7 +74,8 @@ class JobRunner:
         self.reference = Reference.hold(0.0)
         self._watch: DwellWatch | None = None
         self._trigger: tuple[float, float, float] | None = None  # (t, phi, error) at it
-        self._swept: list[tuple[float, float]] = []  # rad, the moves' arcs flown so far
+        # rad, the moves' arcs flown so far (before a restart too: the coverage goes on)
+        self._swept: list[tuple[float, float]] = list(swept)
 
     # --- what the machine and the shell read ---------------------------------------------
     @property
@@ -88,14 +90,19 @@ class JobRunner:
     def waiting_for_payload(self) -> bool:
         return self._trigger is not None
 
-    def covered_deg(self, t: float) -> float:
-        """deg of the pipe the job's references have swept so far (the current move up to
-        its reference at t)."""
+    def swept(self, t: float) -> tuple[tuple[float, float], ...]:
+        """rad, the arcs the job's references have swept so far (the current move up to its
+        reference at t): what a restarted companion's coverage goes on from."""
         arcs = list(self._swept)
         ref = self.reference
         if isinstance(self.step, Move) and self.state is JobState.RUNNING:
             arcs.append((ref.start, ref.at(t)[0]))
-        return covered_deg(merge_arcs((math.degrees(a), math.degrees(b)) for a, b in arcs))
+        return tuple(arcs)
+
+    def covered_deg(self, t: float) -> float:
+        """deg of the pipe the job's references have swept so far (swept)."""
+        return covered_deg(merge_arcs((math.degrees(a), math.degrees(b))
+                                      for a, b in self.swept(t)))
 
     def again(self) -> JobRunner:
         """The same job, none of its stops done, to be flown again."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import os
 import time
 from pathlib import Path
@@ -39,7 +40,8 @@ def write(path: Path | None, state: ResumeState) -> None:
             "job": None if state.job is None else {
                 # the job as its file's mapping: read back through job.py's own checks
                 "job": dataclasses.asdict(state.job.job), "done": list(state.job.done),
-                "state": int(state.job.state), "why": state.job.why}}
+                "state": int(state.job.state), "why": state.job.why,
+                "swept": [list(arc) for arc in state.job.swept]}}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp")
@@ -95,8 +97,14 @@ def _job(j: Any) -> SavedJob | None:
         done = j["done"]
         if not isinstance(done, list) or not all(_is_int(k) for k in done):
             raise ValueError(f"job.done must be a list of stop numbers, got {done!r}")
+        swept = j.get("swept", [])
+        if not isinstance(swept, list) or not all(
+                isinstance(a, list) and len(a) == 2 and all(
+                    isinstance(x, float | int) and not isinstance(x, bool) and math.isfinite(x)
+                    for x in a) for a in swept):
+            raise ValueError(f"job.swept must be a list of [from, to] arcs (rad), got {swept!r}")
         return SavedJob(job_file.from_mapping(j["job"]), tuple(done), JobState(int(j["state"])),
-                        str(j.get("why", "")))
+                        str(j.get("why", "")), tuple((float(a), float(b)) for a, b in swept))
     except (KeyError, TypeError, ValueError, ConfigError) as exc:
         log.warning("ignoring the bad job in the state file: %s", exc)
         return None

@@ -190,12 +190,17 @@ def test_a_restarted_companion_goes_on_at_the_next_undone_stop() -> None:
     assert runner is not None and len(runner.done) >= 2
     done = tuple(runner.done)
     saved = f.loop.resume_state()
-    assert saved.job == SavedJob(example(), done, JobState.RUNNING)
+    assert saved.job is not None
+    assert saved.job == SavedJob(example(), done, JobState.RUNNING, "", saved.job.swept)
+    covered = runner.covered_deg(f.loop.tel.t)
+    assert covered > 40.0  # the first segment's moves, at least 0 -> 40 deg
     phi = f.loop.tel.phi
     g = _restarted(ResumeState(7, 40_000, phi, True, None, saved.job), f.wrapped())
     g.fly(0.5)
     machine = g.loop.machine
     assert machine.state is State.JOB and machine.job is not None
+    # the coverage goes on from what was covered before the restart, not from 0
+    assert machine.job.covered_deg(g.loop.tel.t) >= covered
     assert any("resumed in INSPECT: job from" in t and f"next stop {len(done)} of 12" in t
                for t in g.texts())
     g.fly(120.0)

@@ -49,7 +49,9 @@ def _example_job() -> job.JobFile:
 
 def test_a_job_and_its_stops_done_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "state.json"
-    saved = SavedJob(_example_job(), (0, 1, 2), JobState.PAUSED, "by the operator")
+    # with the arcs covered so far: a restarted companion's coverage goes on from them
+    saved = SavedJob(_example_job(), (0, 1, 2), JobState.PAUSED, "by the operator",
+                     ((0.0, 0.7), (0.7, 0.35)))
     state = ResumeState(7, 12_345, 1.2, True, None, saved)
     resume_file.write(path, state)
     assert resume_file.read(path) == state
@@ -61,6 +63,8 @@ def test_a_bad_job_in_the_file_is_ignored_and_the_rest_kept(tmp_path: Path) -> N
                                         SavedJob(_example_job(), (0,), JobState.RUNNING)))
     data = json.loads(path.read_text())
     for bad in ({**data["job"], "done": [0, "x"]}, {**data["job"], "state": 42},
-                {**data["job"], "job": {"pipe": {"diameter_m": 5}}}, "job"):
+                {**data["job"], "job": {"pipe": {"diameter_m": 5}}},
+                {**data["job"], "swept": [[0.0, "x"]]}, {**data["job"], "swept": [[0.1]]},
+                "job"):
         path.write_text(json.dumps({**data, "job": bad}))
         assert resume_file.read(path) == ResumeState(7, 1, 0.5, True, None, None), bad

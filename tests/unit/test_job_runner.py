@@ -204,6 +204,16 @@ def test_what_a_move_swept_before_a_pause_counts_as_covered() -> None:
     assert runner.covered_deg(t + 6.0) > before
 
 
+def test_a_restarted_runner_goes_on_from_the_coverage_saved_before() -> None:
+    runner, _ = started(example(hold_s=0.0))
+    t, _, _ = fly(runner, 0.0, 4.0)
+    before = runner.covered_deg(t)
+    # what the resume file keeps, given to the runner a restarted companion builds
+    again = JobRunner(runner.job, runner.done, swept=runner.swept(t))
+    assert again.covered_deg(0.0) == pytest.approx(before)
+    assert JobRunner(runner.job, runner.done).covered_deg(0.0) == 0.0
+
+
 def test_a_start_over_a_trigger_still_unanswered_triggers_the_stop_again() -> None:
     j = example(hold_s=0.0)
     runner, _ = started(j, payload_timeout_s=3.0)
