@@ -297,6 +297,14 @@ class DelayPredictor:
         tau = taus[(i0 - 1) % cap] if n_in < self._count else self._before
         p, w = phi, phi_dot
         t0 = start
+        # One RK4 step per recorded interval, written out here: this runs ~10-40 times per
+        # sample (the horizon over 2.5 ms samples), and a call to _integrate per interval
+        # cost more than its arithmetic. The same operations in the same order as there.
+        plant = self.plant
+        inertia = plant.inertia
+        b = plant.gravity_sign * plant.gravity_moment / inertia
+        max_step = self.max_step_s
+        sin = math.sin
         for k in range(n_in + 1):
             if k < n_in:
                 j = (i0 + k) % cap
@@ -306,7 +314,21 @@ class DelayPredictor:
             else:
                 t1 = sample_t
             if t1 > t0:
-                p, w = self._integrate(p, w, tau, t1 - t0)
+                h = t1 - t0
+                if h / max_step - 1e-9 > 1.0:  # longer than one step: a gap in the samples
+                    p, w = self._integrate(p, w, tau, h)
+                else:
+                    a = tau / inertia
+                    half, sixth = 0.5 * h, h / 6.0
+                    k1v = a + b * sin(p)
+                    k2p = w + half * k1v
+                    k2v = a + b * sin(p + half * w)
+                    k3p = w + half * k2v
+                    k3v = a + b * sin(p + half * k2p)
+                    k4p = w + h * k3v
+                    k4v = a + b * sin(p + h * k3p)
+                    p, w = (p + sixth * (w + 2.0 * k2p + 2.0 * k3p + k4p),
+                            w + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
                 t0 = t1
             if k < n_in:
                 tau = taus[j]

@@ -300,6 +300,58 @@ def test_predictor_output_is_finite(hist: list, phi: float, rate: float, delay: 
     assert math.isfinite(p) and math.isfinite(w)
 
 
+def _predict_by_intervals(pred: DelayPredictor, sample_t: float, phi: float,
+                          phi_dot: float) -> tuple[float, float]:
+    """predict() as first written: every recorded interval through _integrate. The
+    fast path inlines the one-step case; this is what it must reproduce to the bit."""
+    d = pred.delay
+    if d is None or not all(math.isfinite(x) for x in (d, sample_t, phi, phi_dot)):
+        return phi, phi_dot
+    d = min(d + pred.lag_s, pred.max_delay_s)
+    if d <= 0.0:
+        return phi, phi_dot
+    start = sample_t - d
+    cap, head, times, taus = pred._cap, pred._head, pred._t, pred._tau
+    n_in, idx = 0, head
+    for _ in range(pred._count):
+        idx = (idx - 1) % cap
+        if times[idx] <= start:
+            break
+        n_in += 1
+    i0 = (head - n_in) % cap
+    tau = taus[(i0 - 1) % cap] if n_in < pred._count else pred._before
+    p, w, t0 = phi, phi_dot, start
+    for k in range(n_in + 1):
+        j = (i0 + k) % cap
+        t1 = min(times[j], sample_t) if k < n_in else sample_t
+        if t1 > t0:
+            p, w = pred._integrate(p, w, tau, t1 - t0)
+            t0 = t1
+        if k < n_in:
+            tau = taus[j]
+        if t0 >= sample_t:
+            break
+    return (p, w) if math.isfinite(p) and math.isfinite(w) else (phi, phi_dot)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0005, 0.03), st.floats(-5.0, 5.0)), max_size=150),
+       st.floats(-3.0, 3.0), st.floats(-5.0, 5.0), st.floats(0.0, 0.3),
+       st.sampled_from([0.0, 0.03]), st.floats(0.0, 0.03), st.integers(8, 128))
+def test_predictor_is_bit_identical_to_one_integrate_per_interval(
+        steps: list, phi: float, rate: float, delay: float, lag: float, ahead: float,
+        capacity: int) -> None:
+    """Samples 0.5-30 ms apart (gaps longer than max_step_s included), the ring wrapped or
+    not, the newest sample `ahead` of the last record."""
+    pred = DelayPredictor(PLANT, delay=delay, lag_s=lag, capacity=capacity, max_delay_s=0.28)
+    t = 1.0
+    for dt, tau in steps:
+        t += dt
+        pred.record(t, tau)
+    now = t + ahead
+    assert pred.predict(now, phi, rate) == _predict_by_intervals(pred, now, phi, rate)
+
+
 # --- the pipeline hook --------------------------------------------------------------------
 
 def test_pipeline_hook_default_is_unchanged_and_records_the_kept_torque() -> None:
