@@ -417,9 +417,13 @@ class _Udp:
     def write(self, buf: bytes) -> bool:
         """To every live peer independently (a dead peer's ICMP error must not stop the
         others); a udpin peer silent for peer_timeout_s is dropped, keeping at least one."""
+        peers = self.peers
+        if len(peers) == 1:  # the usual case (udpout, or one udpin peer): never dropped
+            for addr in peers:
+                return self.send_to(buf, addr)
         ok = True
         now = time.monotonic()
-        for addr, heard in list(self.peers.items()):
+        for addr, heard in list(peers.items()):
             if len(self.peers) > 1 and heard + self.peer_timeout_s < now:
                 del self.peers[addr]
                 continue

@@ -75,6 +75,7 @@ from .stalls import Stall, StallMonitor
 from .watchdog import Notifier
 
 log = logging.getLogger("bimppi.link")
+_TLOG_STAMP = struct.Struct(">Q").pack  # a .tlog record's prefix: wall time, us, big-endian
 _NO_LABEL = contextlib.nullcontext()
 
 
@@ -186,15 +187,19 @@ class Node:
         fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
         try:
             while not self._stop and (end is None or time.monotonic() < end):
+                ready: list[int] | None = None  # None: every link may have input
                 if fds and len(fds) == len(self.links):
                     try:
-                        select.select(fds, [], [], 0.01)
+                        ready = select.select(fds, [], [], 0.01)[0]
                     except (OSError, ValueError):
                         time.sleep(0.001)
                 else:
                     time.sleep(0.001)
                 for conn in self.links:
-                    self._drain(conn)
+                    # A datagram link select found silent has nothing waiting: no receive.
+                    # A byte stream is always asked: its receive also reopens it.
+                    if ready is None or conn.fd in ready or not conn.transport.datagrams:
+                        self._drain(conn)
                 self._periodic(time.monotonic())
         finally:
             self.notifier.stopping()
@@ -227,7 +232,7 @@ class Node:
                 if batch[i].get_type() == "ATTITUDE":
                     newest = i
                     break
-        stamp = struct.pack(">Q", int(time.time() * 1e6)) if tlog is not None else b""
+        stamp = _TLOG_STAMP(int(time.time() * 1e6)) if tlog is not None else b""
         for i, msg in enumerate(batch):
             try:
                 mtype = msg.get_type()
@@ -417,10 +422,11 @@ class Node:
         buf = self._frame_encoder.encode(frame.time_usec, ACTUATOR_GROUP, self.sysid,
                                          AUTOPILOT_COMPID, frame.wire_controls())
         self.ap.write(buf)
-        self.stats.frames += 1
-        self.stats.frames_total += 1
+        stats = self.stats
+        stats.frames += 1
+        stats.frames_total += 1
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)
+            self._tlog.write(_TLOG_STAMP(int(time.time() * 1e6)) + buf)
 
     # --- the loop's events ------------------------------------------------------------------
     def _act(self, events: list[LoopEvent]) -> None:

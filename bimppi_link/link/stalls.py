@@ -19,8 +19,7 @@ from __future__ import annotations
 
 import gc
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -137,15 +136,9 @@ class StallMonitor:
         self._t0 = self._wall()
         self._c0 = self._cpu()
 
-    @contextmanager
-    def doing(self, label: str) -> Iterator[None]:
-        """Charge the wall time of the block to `label` (summed if used twice)."""
-        t0 = self._wall()
-        try:
-            yield
-        finally:
-            acts = self._activities
-            acts[label] = acts.get(label, 0.0) + self._wall() - t0
+    def doing(self, label: str) -> _Activity:
+        """Charge the wall time of the `with` block to `label` (summed if used twice)."""
+        return _Activity(self, label)
 
     def finish(self) -> Stall | None:
         """Close the sample; a Stall (also passed to `report`) if it was slower than the
@@ -153,11 +146,11 @@ class StallMonitor:
         if not self._open:
             raise RuntimeError("StallMonitor.finish() without start()")
         wall_s = self._wall() - self._t0
-        cpu_s = self._cpu() - self._c0
         self._open = False
         self.samples += 1
         if wall_s <= self.threshold_s:
-            return None
+            return None  # the CPU clock is a system call: read only for a slow sample
+        cpu_s = self._cpu() - self._c0
         activities = tuple(self._activities.items())
         stall = Stall(wall_s, max(cpu_s, 0.0), self._gc_s, self._gc_n, self._gc_gen,
                       activities, classify(wall_s, max(cpu_s, 0.0), self._gc_s, activities))
@@ -167,3 +160,21 @@ class StallMonitor:
         if self.report is not None:
             self.report(stall)
         return stall
+
+
+class _Activity:
+    """One `with monitor.doing(label):` block. A class, not a generator context manager:
+    the node enters two a sample, and a generator's set-up costs several times this."""
+
+    __slots__ = ("_label", "_monitor", "_t0")
+
+    def __init__(self, monitor: StallMonitor, label: str) -> None:
+        self._monitor, self._label = monitor, label
+
+    def __enter__(self) -> None:
+        self._t0 = self._monitor._wall()
+
+    def __exit__(self, *_exc: object) -> None:
+        monitor = self._monitor
+        acts = monitor._activities
+        acts[self._label] = acts.get(self._label, 0.0) + monitor._wall() - self._t0

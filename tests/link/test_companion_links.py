@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import socket
 import subprocess
 import sys
 import threading
@@ -203,3 +204,37 @@ def test_a_busy_port_is_named(tmp_path: Path) -> None:
     assert done.returncode == 1
     assert (f"bimppi link: autopilot link udpin:127.0.0.1:{port}: cannot listen: address "
             "already in use") in done.stderr
+
+
+def test_only_the_udp_links_select_found_readable_are_received_from(tmp_path: Path) -> None:
+    """A receive on a silent datagram link costs a system call and finds nothing: the
+    loop asks only the links select reported, and still gets what arrives on either."""
+    ap_port, gcs_port = free_port(), free_port()
+    node = Node(companion_settings.load(None, {
+        "link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
+        "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}", "logs.dir": str(tmp_path / "logs")}),
+        config.load())
+    asked = {"autopilot": 0, "GCS": 0}
+
+    def counting(conn: Any) -> None:
+        receive = conn.recv_batch
+
+        def recv_batch(*args: Any) -> list[Any]:
+            asked[conn.name] += 1
+            return receive(*args)
+        conn.recv_batch = recv_batch
+
+    for conn in node.links:
+        counting(conn)
+    try:
+        node.run(0.3)  # nothing sent: nothing to receive
+        assert asked == {"autopilot": 0, "GCS": 0}
+        gcs = mavlink2.MAVLink(None, 255, 190)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(bytes(gcs.heartbeat_encode(6, 8, 0, 0, 0).pack(gcs)),
+                     ("127.0.0.1", gcs_port))
+        node.run(0.3)
+        assert asked["GCS"] >= 1 and asked["autopilot"] == 0
+        assert node.gcs is not None and node.gcs.inputs.decoded == 1
+    finally:
+        node.close()

@@ -47,6 +47,38 @@ def test_a_fast_sample_is_no_stall(monitor: StallMonitor, clocks: Clocks) -> Non
     assert (monitor.samples, monitor.stalls, monitor.longest) == (1, 0, None)
 
 
+def test_a_fast_sample_reads_the_cpu_clock_once(clocks: Clocks) -> None:
+    """The CPU clock is a system call: a fast sample reads it at start() only, a slow one
+    again at finish()."""
+    reads: list[float] = []
+
+    def cpu() -> float:
+        reads.append(clocks.cpu)
+        return clocks.cpu
+
+    m = StallMonitor(0.005, wall=lambda: clocks.wall, cpu=cpu, hook_gc=False)
+    m.start()
+    clocks.advance(0.004, 0.004)
+    assert m.finish() is None and len(reads) == 1
+    m.start()
+    clocks.advance(0.006, 0.001)
+    stall = m.finish()
+    assert stall is not None and len(reads) == 3 and stall.cpu_s == pytest.approx(0.001)
+
+
+def test_a_label_inside_a_label_charges_both(monitor: StallMonitor, clocks: Clocks) -> None:
+    monitor.start()
+    with monitor.doing("stats"):
+        clocks.advance(0.002, 0.002)
+        with monitor.doing("flush"):
+            clocks.advance(0.010, 0.0)
+        with monitor.doing("flush"):
+            clocks.advance(0.001, 0.0)
+    stall = monitor.finish()
+    assert stall is not None
+    assert dict(stall.activities) == pytest.approx({"stats": 0.013, "flush": 0.011})
+
+
 def test_off_cpu_time_is_descheduled(monitor: StallMonitor, clocks: Clocks) -> None:
     monitor.start()
     clocks.advance(0.020, 0.001)
