@@ -208,10 +208,12 @@ class Endpoint:
         return self._transport.connected
 
     # --- receiving ------------------------------------------------------------------------
-    def recv_datagram(self) -> list[Any] | None:
+    def recv_datagram(self, readable: bool = False) -> list[Any] | None:
         """Every message of the next datagram (or of the bytes a stream has waiting); None
-        when nothing is waiting. Invalid input comes back as BAD_DATA, counted in `inputs`."""
-        got = self._transport.receive()
+        when nothing is waiting. Invalid input comes back as BAD_DATA, counted in `inputs`.
+        `readable`: the caller's select or poll just reported input (a UDP link then
+        receives without asking poll first)."""
+        got = self._transport.receive_readable() if readable else self._transport.receive()
         if got is None:
             return None
         data, addr = got
@@ -234,14 +236,15 @@ class Endpoint:
             self.sender = got[1]
         return got
 
-    def recv_batch(self, limit: int = 2000) -> list[Any]:
+    def recv_batch(self, limit: int = 2000, readable: bool = False) -> list[Any]:
         """Every message waiting, in order (at most `limit` datagrams: periodic work must
-        still run under a flood)."""
+        still run under a flood). `readable`: as for recv_datagram, the first receive."""
         batch: list[Any] = []
         for _ in range(limit):
-            msgs = self.recv_datagram()
+            msgs = self.recv_datagram(readable)
             if msgs is None:
                 break
+            readable = False
             batch.extend(msgs)
         return batch
 
@@ -329,7 +332,8 @@ class Endpoint:
 
     def replace_transport(self, transport: Any) -> None:
         """Move the bytes with `transport` from now on (an in-memory one for fuzzing): it
-        has `datagrams`, `connected`, `fd`, receive(), write(), send_to(), learn(), close()."""
+        has `datagrams`, `connected`, `fd`, receive(), write(), send_to(), learn(), close()
+        (and receive_readable(), if the link is to be drained with `readable`)."""
         self._transport.close()
         self._transport = transport
         self.fd = transport.fd
@@ -388,16 +392,29 @@ class _Udp:
 
     def receive(self) -> tuple[bytes, tuple[str, int]] | None:
         while self._poll.poll(0):
-            try:
-                return self.sock.recvfrom(65535)
-            except OSError as exc:
-                # A dead peer's ICMP error surfaces here once: the next datagram may wait.
-                if exc.errno in (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH):
-                    continue
-                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
-                    return None
-                raise LinkError(self.label, "receive failed", exc) from None
+            got = self._recvfrom()
+            if got is not self._RETRY:
+                return got  # type: ignore[return-value]
         return None
+
+    def receive_readable(self) -> tuple[bytes, tuple[str, int]] | None:
+        """receive() when poll or select has just said the socket is readable: one system
+        call fewer per wake-up (a readiness that turned out spurious gives None)."""
+        got = self._recvfrom()
+        return self.receive() if got is self._RETRY else got  # type: ignore[return-value]
+
+    _RETRY = object()  # an ICMP error was read instead of a datagram: look again
+
+    def _recvfrom(self) -> tuple[bytes, tuple[str, int]] | object | None:
+        try:
+            return self.sock.recvfrom(65535)
+        except OSError as exc:
+            # A dead peer's ICMP error surfaces here once: the next datagram may wait.
+            if exc.errno in (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH):
+                return self._RETRY
+            if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
+                return None
+            raise LinkError(self.label, "receive failed", exc) from None
 
     def how(self) -> str:
         host, port = self.sock.getsockname()[:2]

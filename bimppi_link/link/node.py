@@ -198,7 +198,9 @@ class Node:
                 for conn in self.links:
                     # A datagram link select found silent has nothing waiting: no receive.
                     # A byte stream is always asked: its receive also reopens it.
-                    if ready is None or conn.fd in ready or not conn.transport.datagrams:
+                    if ready is not None and conn.fd in ready and conn.transport.datagrams:
+                        self._drain(conn, readable=True)
+                    elif ready is None or not conn.transport.datagrams:
                         self._drain(conn)
                 self._periodic(time.monotonic())
         finally:
@@ -216,13 +218,14 @@ class Node:
             with contextlib.suppress(Exception):
                 conn.close()
 
-    def _drain(self, conn: Any) -> None:
+    def _drain(self, conn: Any, readable: bool = False) -> None:
         """Everything queued on a link, in order; of several queued ATTITUDE samples
         only the newest is answered (the node fell behind: an old sample's frame would only
-        add latency), the others are counted as missed."""
+        add latency), the others are counted as missed. `readable`: select said so."""
         tlog = self._tlog if conn is self.ap else None
         try:
-            batch = conn.recv_batch()  # bounded: periodic work must still run under a flood
+            # bounded: periodic work must still run under a flood
+            batch = conn.recv_batch(readable=True) if readable else conn.recv_batch()
         except Exception as exc:
             self._garbage(f"receive error: {exc!r}")
             return
@@ -577,10 +580,10 @@ class Node:
 
     def _check_stale(self, now: float) -> None:
         w = self._last_att_wall
-        if w is None or self._stale_reported or not self.machine.streaming:
+        if w is None or self._stale_reported:
             return
-        age_ms = (now - w) * 1e3
-        if age_ms > self.settings.streams.stale_ms:
+        age_ms = (now - w) * 1e3  # asked before the machine: almost always fresh
+        if age_ms > self.settings.streams.stale_ms and self.machine.streaming:
             self._stale_reported = True
             self.loop.stale()
             self._text(MAV_SEVERITY_WARNING, f"attitude stale {age_ms:.0f} ms: no frames, "

@@ -219,9 +219,9 @@ def test_only_the_udp_links_select_found_readable_are_received_from(tmp_path: Pa
     def counting(conn: Any) -> None:
         receive = conn.recv_batch
 
-        def recv_batch(*args: Any) -> list[Any]:
+        def recv_batch(*args: Any, **kwargs: Any) -> list[Any]:
             asked[conn.name] += 1
-            return receive(*args)
+            return receive(*args, **kwargs)
         conn.recv_batch = recv_batch
 
     for conn in node.links:

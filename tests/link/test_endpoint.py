@@ -127,6 +127,43 @@ def test_draining_costs_one_receive_per_datagram_and_none_that_fails() -> None:
         peer.close()
 
 
+class CountingPoll:
+    """The UDP transport's poll object, counting its calls."""
+
+    def __init__(self, poll: Any) -> None:
+        self._poll = poll
+        self.calls = 0
+
+    def poll(self, timeout: float) -> list[Any]:
+        self.calls += 1
+        return list(self._poll.poll(timeout))
+
+
+def test_a_link_known_readable_skips_the_first_poll() -> None:
+    """After the caller's select said readable, the first datagram is received at once:
+    two datagrams cost two receives and two polls (is there another? is there a third?),
+    not three; a readiness with nothing behind it gives nothing and no error."""
+    ep = Endpoint(f"udpin:127.0.0.1:{free_port()}", sysid=1, compid=191)
+    peer = udp_peer()
+    counting = CountingSocket(ep.sock)
+    ep._transport.sock = counting
+    polls = CountingPoll(ep._transport._poll)
+    ep._transport._poll = polls
+    try:
+        for i in range(2):
+            peer.sendto(attitude(1000 + i), ep.sock.getsockname())
+        wait_for(lambda: polls._poll.poll(0))  # both sent; the first at least arrived
+        time.sleep(0.05)
+        got = ep.recv_batch(readable=True)
+        assert [m.time_boot_ms for m in got] == [1000, 1001]
+        assert (counting.calls, counting.failed, polls.calls) == (2, 0, 2)
+        assert ep.recv_batch(readable=True) == []  # a spurious readiness
+        assert (counting.calls, counting.failed) == (3, 1)
+    finally:
+        ep.close()
+        peer.close()
+
+
 def test_a_batch_keeps_order_and_each_datagram_stands_alone() -> None:
     ep = Endpoint(f"udpin:127.0.0.1:{free_port()}", sysid=1, compid=191)
     peer = udp_peer()
