@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from .adaptation import Adaptation
 from .angle import AngleTracker, Verdict
@@ -73,8 +73,7 @@ MAX_CONTROL_DT_S = 0.05  # a longer gap is not integrated whole (the machine res
 ECHO_TOLERANCE = 2.0 / PWM_HALF_RANGE  # two PWM steps: float32 on the wire and the rounding
 
 
-@dataclass(frozen=True, slots=True)
-class AttitudeSample:
+class AttitudeSample(NamedTuple):  # built every sample: a tuple is the cheapest record
     """One ATTITUDE message, as the loop needs it."""
 
     boot_ms: int  # time_boot_ms: the autopilot's clock
@@ -83,8 +82,7 @@ class AttitudeSample:
     stamp_usec: int  # the companion's clock now, us: names the frame, if one is made
 
 
-@dataclass(frozen=True, slots=True)
-class Frame:
+class Frame(NamedTuple):  # built every sample, like AttitudeSample
     """One SET_ACTUATOR_CONTROL_TARGET, ready to encode (docs/contract.md)."""
 
     time_usec: int  # strictly increasing
