@@ -153,6 +153,7 @@ class Node:
         self._text_id = 0
         self._texts = texts.TextLimiter()
         self._dropped_logged = 0
+        self._fds = self._select_fds()
 
     @property
     def machine(self) -> ModeManager:
@@ -184,25 +185,10 @@ class Node:
                  self.settings.vehicle_config or "paper (shipped default)",
                  self.controller_kind, self.settings.streams.attitude_hz)
         self.notifier.ready("waiting for the autopilot")
-        fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
+        self._fds = self._select_fds()  # a transport may have been replaced since __init__
         try:
             while not self._stop and (end is None or time.monotonic() < end):
-                ready: list[int] | None = None  # None: every link may have input
-                if fds and len(fds) == len(self.links):
-                    try:
-                        ready = select.select(fds, [], [], 0.01)[0]
-                    except (OSError, ValueError):
-                        time.sleep(0.001)
-                else:
-                    time.sleep(0.001)
-                for conn in self.links:
-                    # A datagram link select found silent has nothing waiting: no receive.
-                    # A byte stream is always asked: its receive also reopens it.
-                    if ready is not None and conn.fd in ready and conn.transport.datagrams:
-                        self._drain(conn, readable=True)
-                    elif ready is None or not conn.transport.datagrams:
-                        self._drain(conn)
-                self._periodic(time.monotonic())
+                self.poll_once(0.01)
         finally:
             self.notifier.stopping()
             if self.signer is not None:
@@ -210,6 +196,32 @@ class Node:
             self._write_state_file(self.loop.resume_state())
             self.logs.close()
             log.info("companion stopped (%d frames sent)", self.stats.frames_total)
+
+    def _select_fds(self) -> list[int] | None:
+        """Every link's descriptor for select, or None if a link has none (then poll)."""
+        fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
+        return fds if fds and len(fds) == len(self.links) else None
+
+    def poll_once(self, timeout_s: float) -> None:
+        """One round of the loop: wait up to `timeout_s` for input, handle what arrived,
+        then the periodic work (run() repeats it; benchmarks/bench_sample.py drives it)."""
+        fds = self._fds
+        ready: list[int] | None = None  # None: every link may have input
+        if fds is not None:
+            try:
+                ready = select.select(fds, [], [], timeout_s)[0]
+            except (OSError, ValueError):
+                time.sleep(0.001)
+        else:
+            time.sleep(0.001)
+        for conn in self.links:
+            # A datagram link select found silent has nothing waiting: no receive.
+            # A byte stream is always asked: its receive also reopens it.
+            if ready is not None and conn.fd in ready and conn.transport.datagrams:
+                self._drain(conn, readable=True)
+            elif ready is None or not conn.transport.datagrams:
+                self._drain(conn)
+        self._periodic(time.monotonic())
 
     def close(self) -> None:
         if self._stalls is not None:

@@ -117,3 +117,16 @@ def test_readme_section_is_replaced_between_its_markers_only() -> None:
 def test_spread_reports_median_and_range_and_ignores_nan() -> None:
     s = bench("run").spread([3.0, float("nan"), 1.0, 2.0])
     assert (s["median"], s["min"], s["max"]) == (2.0, 1.0, 3.0)
+
+
+def test_bench_sample_answers_every_sample_and_its_echo_sets_the_delay() -> None:
+    """benchmarks/bench_sample.py drives a real node on loopback: it streams in I, answers
+    every sample with one frame, and the echoes it plays reach the delay estimator (its
+    CPU figures are only checked to exist)."""
+    row = bench("bench_sample").measure(samples=60, repeat=2, delay_ms=10.0)
+    assert "error" not in row, row.get("error")
+    assert row["samples"] == 120 and row["frames"] == 120
+    # Frames applied 10 ms after their sample, by the samples' own clock: that estimate.
+    assert row["delay_estimate_ms"] == pytest.approx(10.0, abs=1e-6)
+    assert len(row["mean_us"]) == len(row["p50_us"]) == 2
+    assert all(v > 0 for v in row["mean_us"] + row["p50_us"])

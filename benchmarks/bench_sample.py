@@ -1,0 +1,194 @@
+"""One ATTITUDE sample through the whole companion, in one process: the node's own loop
+round (Node.poll_once: select, receive, decode, the inspection loop, the frame's encode and
+send, the sample log, the periodic work) on real loopback sockets, timed by this thread's
+CPU clock. A figure to compare two versions of the per-sample path on a loaded machine,
+where e2e.py's run-to-run spread hides a few microseconds. Figures only, never asserts.
+
+    python benchmarks/bench_sample.py [--samples N] [--repeat R] [--delay-ms D] [--profile]
+
+The peer is a raw socket in this process, not timed: a HEARTBEAT with the autopilot armed
+in INSPECT (the node adopts it and streams, as after a companion restart), then ATTITUDE
+samples 2.5 ms apart in autopilot time (not paced: the node answers each before the next
+is sent), and every 10th frame echoed as applied `--delay-ms` later (the delay estimator
+and the predictor run as in flight). The GCS link is open and silent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import cProfile
+import math
+import os
+import pstats
+import socket
+import statistics
+import tempfile
+import time
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from bimppi_link import config
+from bimppi_link.link import settings as companion_settings
+from bimppi_link.link.hot_codec import FrameEncoder
+from bimppi_link.link.node import Node
+from bimppi_link.modes import State
+from bimppi_link.protocol import (
+    AUTOPILOT_CONTRACT_VERSION,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    CopterMode,
+    EchoState,
+)
+
+PERIOD_MS = 2.5  # 400 Hz in autopilot time
+ECHO_EVERY = 10
+SETTLE_SAMPLES = 800  # the ramp-in done, the delay estimate settled
+
+
+class _Discard:
+    def write(self, _buf: bytes) -> None:
+        pass
+
+
+class Bench:
+    """A node on loopback and the peer that feeds it."""
+
+    def __init__(self, log_dir: str, delay_ms: float) -> None:
+        ap_port, gcs_port = _free_port(), _free_port()
+        settings = companion_settings.load(None, {
+            "link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
+            "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}", "logs.dir": log_dir,
+            "streams.attitude_hz": 1000.0 / PERIOD_MS, "vehicle_config": "tuned"})
+        self.node = Node(settings, config.load("tuned"))
+        self.peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.peer.bind(("127.0.0.1", 0))
+        self.peer.setblocking(False)
+        self.to_node = ("127.0.0.1", ap_port)
+        self.mav = mavlink2.MAVLink(_Discard(), 1, 1)
+        self.parser = mavlink2.MAVLink(_Discard(), 1, 1)
+        self.parser.robust_parsing = True
+        self.boot_ms = 10_000.0
+        self.delay_ms = delay_ms
+        self.frames = 0
+        self.in_flight: collections.deque[tuple[float, Any]] = collections.deque()
+
+    def _send(self, msg: Any) -> None:
+        self.peer.sendto(bytes(msg.pack(self.mav)), self.to_node)
+        self.node.poll_once(0.1)
+
+    def heartbeat(self) -> None:
+        """The autopilot's HEARTBEAT, and the echo that goes with it in every mode (it
+        carries the contract version)."""
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
+        self._send(self.mav.heartbeat_encode(2, 3, base, int(CopterMode.INSPECT), 4))
+        if self.frames == 0:
+            self._send(self.mav.actuator_control_target_encode(
+                0, int(EchoState.NOT_INSPECTING), [0.0] * 7 + [AUTOPILOT_CONTRACT_VERSION]))
+
+    def sample(self) -> float:
+        """One ATTITUDE answered: this thread's CPU seconds in the node's loop round."""
+        self.boot_ms += PERIOD_MS
+        t = self.boot_ms
+        self.peer.sendto(bytes(self.mav.attitude_encode(
+            int(t), 0.02 * math.sin(t / 700.0), 0.0, 0.0, 0.0, 0.0, 0.0).pack(self.mav)),
+            self.to_node)
+        c0 = time.thread_time()
+        self.node.poll_once(0.1)
+        cpu = time.thread_time() - c0
+        self._collect_frames(t)
+        return cpu
+
+    def _collect_frames(self, t: float) -> None:
+        while True:
+            try:
+                data = self.peer.recv(65535)
+            except BlockingIOError:
+                break
+            if data[7] | (data[8] << 8) | (data[9] << 16) != FrameEncoder.MSG_ID:
+                continue
+            self.frames += 1
+            if self.frames % ECHO_EVERY == 0:
+                for m in self.parser.parse_buffer(data) or []:
+                    self.in_flight.append((t + self.delay_ms, m))
+        while self.in_flight and self.in_flight[0][0] <= t:
+            applied_at, frame = self.in_flight.popleft()
+            age_ms = t - applied_at
+            controls = [*frame.controls[:4], age_ms, 0.0, 0.0, AUTOPILOT_CONTRACT_VERSION]
+            self._send(self.mav.actuator_control_target_encode(
+                frame.time_usec, int(EchoState.ACTIVE), controls))
+
+    def close(self) -> None:
+        self.node.close()
+        self.peer.close()
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def measure(samples: int, repeat: int, delay_ms: float, profile: bool = False
+            ) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="bimppi-bench-sample-") as tmp:
+        bench = Bench(tmp, delay_ms)
+        try:
+            bench.heartbeat()
+            for i in range(SETTLE_SAMPLES):
+                if i % 400 == 0:
+                    bench.heartbeat()
+                bench.sample()
+            node = bench.node
+            if node.machine.state is not State.I:
+                return {"error": f"the node is in {node.machine.state.value}, not I"}
+            rounds: list[list[float]] = []
+            profiler = cProfile.Profile() if profile else None
+            frames0 = bench.frames
+            for _ in range(repeat):
+                cpu = []
+                if profiler is not None:
+                    profiler.enable()
+                for i in range(samples):
+                    if i % 400 == 0:
+                        bench.heartbeat()  # as the autopilot's 1 Hz, a little more often
+                    cpu.append(bench.sample())
+                if profiler is not None:
+                    profiler.disable()
+                rounds.append(cpu)
+            row: dict[str, Any] = {
+                "samples": samples * repeat, "frames": bench.frames - frames0,
+                "delay_estimate_ms": 1e3 * (node.loop.delay_estimator.estimate or 0.0),
+                "mean_us": [1e6 * statistics.fmean(r) for r in rounds],
+                "p50_us": [1e6 * statistics.median(r) for r in rounds]}
+            if profiler is not None:
+                row["profile"] = profiler
+            return row
+        finally:
+            bench.close()
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--samples", type=int, default=4000)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--delay-ms", type=float, default=10.0, help="the echo's loop delay")
+    p.add_argument("--profile", action="store_true", help="cProfile the timed rounds "
+                   "(the profiler's overhead inflates the figures)")
+    args = p.parse_args()
+    r = measure(args.samples, args.repeat, args.delay_ms, args.profile)
+    if "error" in r:
+        raise SystemExit(r["error"])
+    print(f"{r['samples']} ATTITUDE samples, {r['frames']} frames, loop delay estimate "
+          f"{r['delay_estimate_ms']:.1f} ms")
+    print("CPU per sample, each round: mean " + " ".join(f"{v:.1f}" for v in r["mean_us"])
+          + " us; p50 " + " ".join(f"{v:.1f}" for v in r["p50_us"]) + " us")
+    if args.profile:
+        pstats.Stats(r["profile"]).sort_stats("tottime").print_stats(30)
+
+
+if __name__ == "__main__":
+    main()
