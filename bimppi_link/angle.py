@@ -33,8 +33,8 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from enum import Enum
 
+from .fast_enum import IdentityEnum
 from .plant import TWO_PI
 
 # |rollspeed| above this is not this vehicle (ArduPilot's ACRO default is 6.3 rad/s, its
@@ -44,7 +44,7 @@ ROLL_LIMIT_RAD = math.pi + 1e-3  # ATTITUDE.roll is wrapped into [-pi, pi]
 MAX_TIME_S = 4294967.296  # ATTITUDE.time_boot_ms is a uint32 of ms
 
 
-class Verdict(Enum):
+class Verdict(IdentityEnum):
     """What the tracker made of one sample."""
 
     ACCEPTED = "accepted"  # consistent with the gyro: the angle moved

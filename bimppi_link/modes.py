@@ -37,7 +37,6 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from enum import Enum
 from typing import Any, NamedTuple
 
 from .envelope import EnvelopeModel, plan_feasible
@@ -54,6 +53,7 @@ from .events import (
     busy,
     deny,
 )
+from .fast_enum import IdentityEnum
 from .plans import (
     BOTTOM,
     TOP,
@@ -85,7 +85,7 @@ from .protocol import (
 from .supervisor import Action, Escalation
 
 
-class State(Enum):
+class State(IdentityEnum):
     N = "N"
     R = "R"
     ENTER = "ENTER"
@@ -207,7 +207,7 @@ def wrap_deg(rad: float) -> float:
 ARMING_DELAY_MARGIN_S = 0.2  # on top of the autopilot's arming delay before asking for I
 
 
-class Input(Enum):
+class Input(IdentityEnum):
     """What can happen to the machine, besides the ground station's requests."""
 
     SAMPLE = "sample"  # a valid attitude sample (after the common bookkeeping)
