@@ -141,7 +141,9 @@ class Mixer:
         tc = self._thrust_col
         shifted = (forces[0] - extra * tc[0], forces[1] - extra * tc[1],
                    forces[2] - extra * tc[2], forces[3] - extra * tc[3])
-        return base._replace(forces=shifted, forward=stays_forward)
+        # Built directly: NamedTuple._replace (a dict of keywords and a map over the fields)
+        # costs more than the rest of this common path. base.fault is False here.
+        return MixResult(shifted, base.torque, base.saturated, False, stays_forward)
 
     def _torque_to_stop_small_asks(self, forces: tuple[float, float, float, float],
                                    forward: Sides, push: float, torque: float,
