@@ -29,11 +29,14 @@ from bimppi_link.protocol import (
     ARM_DISARM_FORCE,
     ATTITUDE_RATE_HZ_DEFAULT,
     AUTOPILOT_COMPID,
+    DEFAULT_GCS_SYSID,
     HEARTBEAT_PERIOD_S,
     INSP_TMO_MS_DEFAULT,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_DO_SET_RELAY,
+    MAV_CMD_DO_SET_SERVO,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -230,6 +233,17 @@ class UdpLink:
         self.endpoint.close()
 
 
+@dataclass(frozen=True)
+class PayloadOutput:
+    """A relay or servo command the autopilot obeyed (a job's payload)."""
+
+    command: int  # MAV_CMD_DO_SET_RELAY or MAV_CMD_DO_SET_SERVO
+    number: int  # the relay instance or the servo output
+    value: int  # 0/1 for a relay, the PWM for a servo
+    t_us: int
+    phi_rad: float  # true roll about the pipe, unwrapped
+
+
 @dataclass
 class ServerStats:
     received: int = 0
@@ -288,6 +302,9 @@ class Server:
         self.params.apply_to(self.ap)
         self._param_news: list[int] = []  # indices set since the last emit: to every link
         self.camera = Camera(self.ap.sysid, self.log)  # the payload component, sitl/camera.py
+        # A job's relay or servo payload (docs/jobs.md): every accepted command, recorded
+        # with the true unwrapped roll.
+        self.payload_outputs: list[PayloadOutput] = []
 
     # --- input --------------------------------------------------------------------------
     def poll(self, timeout: float = 0.0) -> None:
@@ -334,10 +351,25 @@ class Server:
             self._garbage()
             self.log(f"sitl: dropped a {mtype}: {exc!r}")
 
+    def _gcs_traffic(self, mtype: str, m: object) -> bool:
+        """What ArduPilot counts as its GCS being there (sysid_mygcs_seen): a HEARTBEAT,
+        an RC_CHANNELS_OVERRIDE or a MANUAL_CONTROL for us, from the GCS's system id."""
+        if m.get_srcSystem() != DEFAULT_GCS_SYSID:  # type: ignore[attr-defined]
+            return False
+        if mtype == "HEARTBEAT":
+            return True
+        if mtype == "RC_CHANNELS_OVERRIDE":
+            return m.target_system in (0, self.ap.sysid)  # type: ignore[attr-defined]
+        if mtype == "MANUAL_CONTROL":
+            return m.target == self.ap.sysid  # type: ignore[attr-defined]
+        return False
+
     def _dispatch(self, link: UdpLink, mtype: str, msg: object) -> None:
         m = msg
         t = self.v.t_us
         ap = self.ap
+        if self._gcs_traffic(mtype, m):
+            ap.gcs_seen(t)
         if mtype == "SET_ACTUATOR_CONTROL_TARGET":
             ap.on_frame(t, m.target_system, m.target_component, m.group_mlx,  # type: ignore
                         m.time_usec, list(m.controls),  # type: ignore[attr-defined]
@@ -414,7 +446,7 @@ class Server:
             if p[0] not in (0.0, 1.0):
                 return MAV_RESULT_DENIED
             force = round(p[1]) == ARM_DISARM_FORCE
-            why = self.params.prearm_failure()
+            why = self.params.prearm_failure() or ap.prearm_failure()
             if p[0] == 1.0 and not ap.armed and not force and why is not None:
                 ap.text(MAV_SEVERITY_CRITICAL, f"PreArm: {why}")  # forcing skips checks
                 return MAV_RESULT_FAILED
@@ -426,6 +458,8 @@ class Server:
                 return MAV_RESULT_FAILED
             result, _ = ap.set_mode(int(p[1]), t)
             return result
+        if command in (MAV_CMD_DO_SET_RELAY, MAV_CMD_DO_SET_SERVO):
+            return self._payload_output(command, p)
         if command == MAV_CMD_SET_MESSAGE_INTERVAL:
             return link.set_interval(int(p[0]), p[1], t)
         if command == MAV_CMD_REQUEST_MESSAGE:
@@ -435,6 +469,22 @@ class Server:
             self._send_one(link, msg_id)
             return MAV_RESULT_ACCEPTED
         return MAV_RESULT_UNSUPPORTED
+
+    def _payload_output(self, command: int, p: list[float]) -> int:
+        """DO_SET_RELAY (param1 relay, param2 0 off / 1 on) or DO_SET_SERVO (param1 output,
+        param2 PWM): accepted and recorded; the vehicle has nothing on those outputs."""
+        number, value = p[0], p[1]
+        relay = command == MAV_CMD_DO_SET_RELAY
+        if number != int(number) or value != int(value) or number < 0 \
+                or (relay and value not in (0.0, 1.0)) or (not relay and not 0 < value < 3000):
+            return MAV_RESULT_DENIED
+        phys = self.v.physics
+        out = PayloadOutput(command, int(number), int(value), phys.t_us, phys.roll_unwrapped)
+        self.payload_outputs.append(out)
+        what = "relay" if relay else "servo"
+        self.log(f"sitl: [{out.t_us / 1e6:9.3f}] {what} {out.number} set to {out.value} at "
+                 f"roll {math.degrees(out.phi_rad):.2f} deg")
+        return MAV_RESULT_ACCEPTED
 
     # --- output -------------------------------------------------------------------------
     def _heartbeat(self, link: UdpLink) -> None:
@@ -475,7 +525,9 @@ class Server:
             vx, vy, vz = e.velocity
             mav.local_position_ned_send(ms, px, -py, -pz, vx, -vy, -vz)
         elif msg_id == MSG_SYS_STATUS:
-            mav.sys_status_send(0, 0, 0, 0, 16800, -1, -1, 0, 0, 0, 0, 0, 0)
+            # voltage_battery in mV (uint16), no current or remaining measured
+            mv = min(max(round(self.ap.battery_voltage * 1000), 0), 0xFFFF)
+            mav.sys_status_send(0, 0, 0, 0, mv, -1, -1, 0, 0, 0, 0, 0, 0)
 
     def _echo(self, link: UdpLink) -> None:
         ap = self.ap

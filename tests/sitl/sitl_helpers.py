@@ -7,9 +7,11 @@ from __future__ import annotations
 from typing import Any
 
 from bimppi_link import schema
+from bimppi_link.protocol import ARMING_DELAY_S
 from sitl import config as sim_config
 from sitl.config import Resolved, SimConfig
 from sitl.physics import Physics
+from sitl.sim import SimVehicle
 
 QUIET: dict[str, Any] = {
     "disturbance": {"amplitude_rad_s2": 0.0, "shift_rad_s2": 0.0},
@@ -32,4 +34,25 @@ def make_physics(seed: int = 0, **overrides: Any) -> Physics:
 def pwm_for_force(phys: Physics, force: float) -> float:
     """The (fractional) PWM that gives `force` N on the simulated motor curve."""
     return 1500.0 + phys.curve.pwm_offset(force)
+
+
+
+def arm_past_delay(v: SimVehicle) -> None:
+    """Arm (forced) and tick through the arming delay, inside which every failsafe
+    disarms (ArduCopter's in_arming_delay)."""
+    v.autopilot.arm(True, v.t_us, force=True)
+    while v.autopilot.t_us - v.autopilot.armed_at_us < ARMING_DELAY_S * 1e6:
+        v.tick()
+
+
+def pressing_in_reverse(name: str, duration_s: float, *more_steps: str) -> str:
+    """A scenario: inverted on the floor under the pipe, REVERSE climbs onto the underside
+    and presses on at 1620 us (the start of bottom-top-start); then `more_steps` (YAML
+    flow mappings, one per step)."""
+    steps = ["{at: 1.0, arm: true}", "{after: 2.5, rc: {throttle: 1540}}",
+             "{after: 0.8, rc: {throttle: 1490}}", "{when_contact: pipe, rc: {throttle: 1620}}",
+             *more_steps]
+    return (f"name: {name}\nduration_s: {duration_s:g}\n"
+            "start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}\n"
+            "steps:\n" + "".join(f"  - {step}\n" for step in steps))
 
