@@ -86,6 +86,7 @@ from .stalls import Stall, StallMonitor
 from .watchdog import Notifier
 
 log = logging.getLogger("bimppi.link")
+_TLOG_STAMP = struct.Struct(">Q").pack  # a .tlog record's prefix: wall time, us, big-endian
 _NO_LABEL = contextlib.nullcontext()
 
 
@@ -167,6 +168,7 @@ class Node:
         self._text_id = 0
         self._texts = texts.TextLimiter()
         self._dropped_logged = 0
+        self._fds = self._select_fds()
 
     @property
     def machine(self) -> ModeManager:
@@ -198,19 +200,10 @@ class Node:
                  self.settings.vehicle_config or "paper (shipped default)",
                  self.controller_kind, self.settings.streams.attitude_hz)
         self.notifier.ready("waiting for the autopilot")
-        fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
+        self._fds = self._select_fds()  # a transport may have been replaced since __init__
         try:
             while not self._stop and (end is None or time.monotonic() < end):
-                if fds and len(fds) == len(self.links):
-                    try:
-                        select.select(fds, [], [], 0.01)
-                    except (OSError, ValueError):
-                        time.sleep(0.001)
-                else:
-                    time.sleep(0.001)
-                for conn in self.links:
-                    self._drain(conn)
-                self._periodic(time.monotonic())
+                self.poll_once(0.01)
         finally:
             self.notifier.stopping()
             if self.signer is not None:
@@ -219,6 +212,32 @@ class Node:
             self.logs.close()
             log.info("companion stopped (%d frames sent)", self.stats.frames_total)
 
+    def _select_fds(self) -> list[int] | None:
+        """Every link's descriptor for select, or None if a link has none (then poll)."""
+        fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
+        return fds if fds and len(fds) == len(self.links) else None
+
+    def poll_once(self, timeout_s: float) -> None:
+        """One round of the loop: wait up to `timeout_s` for input, handle what arrived,
+        then the periodic work (run() repeats it; benchmarks/bench_sample.py drives it)."""
+        fds = self._fds
+        ready: list[int] | None = None  # None: every link may have input
+        if fds is not None:
+            try:
+                ready = select.select(fds, [], [], timeout_s)[0]
+            except (OSError, ValueError):
+                time.sleep(0.001)
+        else:
+            time.sleep(0.001)
+        for conn in self.links:
+            # A datagram link select found silent has nothing waiting: no receive.
+            # A byte stream is always asked: its receive also reopens it.
+            if ready is not None and conn.fd in ready and conn.transport.datagrams:
+                self._drain(conn, readable=True)
+            elif ready is None or not conn.transport.datagrams:
+                self._drain(conn)
+        self._periodic(time.monotonic())
+
     def close(self) -> None:
         if self._stalls is not None:
             self._stalls.close()  # its GC hook
@@ -226,13 +245,14 @@ class Node:
             with contextlib.suppress(Exception):
                 conn.close()
 
-    def _drain(self, conn: Any) -> None:
+    def _drain(self, conn: Any, readable: bool = False) -> None:
         """Everything queued on a link, in order; of several queued ATTITUDE samples
         only the newest is answered (the node fell behind: an old sample's frame would only
-        add latency), the others are counted as missed."""
+        add latency), the others are counted as missed. `readable`: select said so."""
         tlog = self._tlog if conn is self.ap else None
         try:
-            batch = conn.recv_batch()  # bounded: periodic work must still run under a flood
+            # bounded: periodic work must still run under a flood
+            batch = conn.recv_batch(readable=True) if readable else conn.recv_batch()
         except Exception as exc:
             self._garbage(f"receive error: {exc!r}")
             return
@@ -242,7 +262,7 @@ class Node:
                 if batch[i].get_type() == "ATTITUDE":
                     newest = i
                     break
-        stamp = struct.pack(">Q", int(time.time() * 1e6)) if tlog is not None else b""
+        stamp = _TLOG_STAMP(int(time.time() * 1e6)) if tlog is not None else b""
         for i, msg in enumerate(batch):
             try:
                 mtype = msg.get_type()
@@ -476,10 +496,11 @@ class Node:
         buf = self._frame_encoder.encode(frame.time_usec, ACTUATOR_GROUP, self.sysid,
                                          AUTOPILOT_COMPID, frame.wire_controls())
         self.ap.write(buf)
-        self.stats.frames += 1
-        self.stats.frames_total += 1
+        stats = self.stats
+        stats.frames += 1
+        stats.frames_total += 1
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)
+            self._tlog.write(_TLOG_STAMP(int(time.time() * 1e6)) + buf)
 
     # --- the loop's events ------------------------------------------------------------------
     def _act(self, events: list[LoopEvent]) -> None:
@@ -640,10 +661,10 @@ class Node:
 
     def _check_stale(self, now: float) -> None:
         w = self._last_att_wall
-        if w is None or self._stale_reported or not self.machine.streaming:
+        if w is None or self._stale_reported:
             return
-        age_ms = (now - w) * 1e3
-        if age_ms > self.settings.streams.stale_ms:
+        age_ms = (now - w) * 1e3  # asked before the machine: almost always fresh
+        if age_ms > self.settings.streams.stale_ms and self.machine.streaming:
             self._stale_reported = True
             self.loop.stale()
             self._text(MAV_SEVERITY_WARNING, f"attitude stale {age_ms:.0f} ms: no frames, "
