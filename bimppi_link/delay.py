@@ -317,7 +317,7 @@ class DelayPredictor:
                 h = t1 - t0
                 if h / max_step - 1e-9 > 1.0:  # longer than one step: a gap in the samples
                     p, w = self._integrate(p, w, tau, h)
-                else:
+                else:  # one step: _integrate's RK4 step written out (no call per interval)
                     a = tau / inertia
                     half, sixth = 0.5 * h, h / 6.0
                     k1v = a + b * sin(p)

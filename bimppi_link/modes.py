@@ -510,17 +510,9 @@ class ModeManager:
     def request_plan(self, kind: float, rate_deg_s: float, direction: float,
                      tel: Telemetry) -> Decision:
         """MAV_CMD_USER_1: param1 kind, param2 rate (deg/s), param3 direction."""
-        if self.state is State.PLAN:
-            return busy(f"plan {self.plan.name if self.plan else ''} running")
-        if self.state is State.JOB:
-            return busy("job running")
-        if self.state in BUSY_STATES:
-            return busy(f"transition in progress ({self.state.value})")
-        if self.state is State.STOPPED:
-            return deny(Guard.STOPPED, f"stream stopped ({self.stop_reason}); bring the vehicle "
-                                    "home with goto first")
-        if self.state is not State.I:
-            return deny(Guard.STATE, f"plans run in I; node is in {self.regime.name}")
+        refusal = self._guard_free_in_i("plans")
+        if refusal is not None:
+            return refusal
         try:
             plan = make_plan(kind, rate_deg_s, direction, tel.phi, self.p.max_rate_deg_s,
                              self.p.landing_tolerance)
@@ -960,8 +952,8 @@ class ModeManager:
             self._text(MAV_SEVERITY_INFO, "JOB: cleared")
         return ACCEPTED
 
-    def _guard_job_state(self) -> Decision | None:
-        """Where a job may start or be resumed from: I, like a plan."""
+    def _guard_free_in_i(self, what: str) -> Decision | None:
+        """Where a plan or a job may start (or a job be resumed) from: I, nothing running."""
         if self.state is State.JOB:
             return busy("job running")
         if self.state is State.PLAN:
@@ -972,14 +964,14 @@ class ModeManager:
             return deny(Guard.STOPPED, f"stream stopped ({self.stop_reason}); bring the vehicle "
                                     "home with goto first")
         if self.state is not State.I:
-            return deny(Guard.STATE, f"jobs run in I; node is in {self.regime.name}")
+            return deny(Guard.STATE, f"{what} run in I; node is in {self.regime.name}")
         return None
 
     def request_job_start(self, tel: Telemetry) -> Decision:
         """MAV_CMD_JOB_START: fly the loaded job from its first stop (a job done or aborted
         is flown again from the start)."""
         runner = self.job
-        refusal = self._guard_job_state()
+        refusal = self._guard_free_in_i("jobs")
         if refusal is None and runner is None:
             refusal = deny(Guard.JOB, "no job loaded")
         if refusal is None and runner is not None and runner.state is JobState.PAUSED:
@@ -1025,7 +1017,7 @@ class ModeManager:
             self.events.extend(runner.resume(tel.phi, tel.t))
             self.reference = runner.reference
             return ACCEPTED
-        refusal = self._guard_job_state() or self._guard_plan_start(tel)
+        refusal = self._guard_free_in_i("jobs") or self._guard_plan_start(tel)
         if refusal is not None:
             return refusal
         return self._fly_job(runner, tel, "resumed")
