@@ -83,6 +83,9 @@ ATC_RAT_RLL_IMAX = 0.5  # ArduCopter default: the rate integrator's share of the
 HOLD_ROLL_COMMAND = 0.5  # AP_MotorsMatrix X quad: a full roll command is +-0.5 per motor
 # FS_THR_ENABLE 3 as bimppi.parm sets it: the radio failsafe's action
 RADIO_FAILSAFE_ACTION = FailsafeAction.LAND
+# ArduCopter runs failsafe_gcs_check at 3 Hz and the battery monitor (its failsafes) at 10 Hz
+GCS_CHECK_PERIOD_US = 333_333
+BATTERY_CHECK_PERIOD_US = 100_000
 # what the SITL does for them: LAND (an unknown action does nothing, as the firmware's switch)
 LANDING_ACTIONS = frozenset(FailsafeAction) - {FailsafeAction.NONE, FailsafeAction.TERMINATE}
 # Mode::is_autopilot(): the stock modes the pilot does not fly
@@ -151,6 +154,8 @@ class Autopilot:
         self.failsafe_settings = FailsafeSettings()
         self.gcs_watch = GcsWatch()
         self.battery = BatteryMonitor()
+        self._next_gcs_check_us = 0  # the scheduler slots of the two checks
+        self._next_battery_check_us = 0
         self._rc_last_good = list(self.rc)
         self.outputs: tuple[int, int, int, int] = NEUTRAL4
         self.armed_at_us = 0
@@ -318,13 +323,19 @@ class Autopilot:
         self._do_failsafe_action(action)
 
     def _check_failsafes(self, t_us: int) -> None:
-        """The GCS check (armed or not) and, while armed, the battery's."""
+        """The GCS check (armed or not) at 3 Hz and, while armed, the battery's at 10 Hz:
+        ArduCopter's scheduler rates (three_hz_loop, update_batt_compass)."""
         s = self.failsafe_settings
-        gcs = self.gcs_watch.update(t_us, s)
-        if gcs == GcsEvent.LOST:
-            self._gcs_failsafe()
-        elif gcs == GcsEvent.CLEARED:
-            self.text(MAV_SEVERITY_WARNING, "GCS Failsafe Cleared")
+        if t_us >= self._next_gcs_check_us:
+            self._next_gcs_check_us = t_us + GCS_CHECK_PERIOD_US
+            gcs = self.gcs_watch.update(t_us, s)
+            if gcs == GcsEvent.LOST:
+                self._gcs_failsafe()
+            elif gcs == GcsEvent.CLEARED:
+                self.text(MAV_SEVERITY_WARNING, "GCS Failsafe Cleared")
+        if t_us < self._next_battery_check_us:
+            return
+        self._next_battery_check_us = t_us + BATTERY_CHECK_PERIOD_US
         if self.armed:
             event = self.battery.check(t_us, self.battery_voltage, s)
             if event is not None:

@@ -30,6 +30,7 @@ from bimppi_link.protocol import (
     CopterMode,
 )
 from sitl import headless, params, pilot
+from sitl.autopilot import GCS_CHECK_PERIOD_US
 from sitl.failsafes import (
     BatteryLevel,
     BatteryMonitor,
@@ -41,6 +42,9 @@ from sitl.failsafes import (
 )
 from sitl.physics import Contact
 from sitl.sim import SimVehicle
+
+# one slot of the slower (GCS, 3 Hz) check, waited beyond each timeout
+CHECK_S = 1.2 * GCS_CHECK_PERIOD_US / 1e6
 
 SECOND_US = 1_000_000
 # the frame's failsafe actions (bimppi.parm: BATT_FS_LOW_ACT 1, BATT_FS_CRT_ACT 1) with the
@@ -196,12 +200,12 @@ def test_gcs_loss_under_the_pipe_in_reverse_continues(under_the_pipe: SimVehicle
     v = under_the_pipe
     ap = v.autopilot
     ap.gcs_seen(v.t_us)
-    run(v, 5.2)
+    run(v, 5.0 + CHECK_S)
     assert said(v) == ["GCS Failsafe - Continuing"]
     assert ap.mode == CopterMode.REVERSE and ap.armed
     assert v.physics.contact is Contact.PIPE
     ap.gcs_seen(v.t_us)
-    run(v, 0.1)
+    run(v, CHECK_S)
     assert said(v) == ["GCS Failsafe Cleared"]
 
 
@@ -209,7 +213,7 @@ def test_low_battery_under_the_pipe_in_reverse_continues(under_the_pipe: SimVehi
     v = under_the_pipe
     ap = v.autopilot
     ap.failsafe_settings = replace(ON, sim_voltage=10.3)
-    run(v, 10.2)
+    run(v, 10.0 + CHECK_S)
     assert said(v) == ["Battery 1 is low 10.30V used 0 mAh", "Battery Failsafe - Continuing"]
     assert ap.mode == CopterMode.REVERSE and ap.armed
     assert v.physics.contact is Contact.PIPE
@@ -220,10 +224,10 @@ def test_gcs_loss_and_battery_in_inspect_continue_and_never_disarm_on_the_pipe()
     ap = v.autopilot
     assert ap.land_complete  # INSPECT: pressed onto the pipe, which is not grounded
     ap.gcs_seen(v.t_us)
-    run(v, 5.2, frames=True)
+    run(v, 5.0 + CHECK_S, frames=True)
     assert said(v) == ["GCS Failsafe - Continuing"]
     ap.failsafe_settings = replace(ON, sim_voltage=9.5)
-    run(v, 10.2, frames=True)
+    run(v, 10.0 + CHECK_S, frames=True)
     assert said(v) == ["Battery 1 is critical 9.50V used 0 mAh", "Battery Failsafe - Continuing"]
     assert ap.mode == CopterMode.INSPECT and ap.armed
 
@@ -236,7 +240,7 @@ def test_landed_in_a_stock_mode_both_failsafes_disarm() -> None:
         arm_past_delay(v)
         if kind == "GCS":
             ap.gcs_seen(v.t_us)
-        run(v, 10.2)
+        run(v, 10.0 + CHECK_S)
         assert ap.land_complete and not ap.armed, kind
         assert f"{kind} Failsafe - Disarming" in said(v)
 
@@ -256,7 +260,7 @@ def test_landed_in_reverse_a_failsafe_disarms_as_the_firmware() -> None:
             ap.set_rc_lost(True)
         else:
             ap.gcs_seen(v.t_us)
-            run(v, 5.2)
+            run(v, 5.0 + CHECK_S)
         assert not ap.armed and f"{kind} Failsafe - Disarming" in said(v), kind
 
 
@@ -266,7 +270,7 @@ def test_in_the_arming_delay_a_failsafe_disarms_even_inspect_would() -> None:
     ap.failsafe_settings = replace(ON, gcs_timeout_s=0.5)
     ap.gcs_seen(v.t_us)
     ap.arm(True, v.t_us, force=True)
-    run(v, 0.6)
+    run(v, 0.5 + CHECK_S)
     assert not ap.armed and "GCS Failsafe - Disarming" in said(v)
 
 
@@ -274,7 +278,7 @@ def test_airborne_in_a_stock_mode_gcs_loss_lands() -> None:
     v = hovering_in(CopterMode.GUIDED)
     ap = v.autopilot
     ap.gcs_seen(v.t_us)
-    run(v, 5.2)
+    run(v, 5.0 + CHECK_S)
     assert ap.mode == CopterMode.LAND and ap.armed
     assert said(v) == ["GCS Failsafe"]
 
@@ -282,12 +286,12 @@ def test_airborne_in_a_stock_mode_gcs_loss_lands() -> None:
 def test_airborne_in_a_pilot_flown_mode_gcs_loss_continues_unless_fs_options_says() -> None:
     v = hovering_in(CopterMode.LOITER)  # FS_OPTIONS' default: continue in pilot control
     v.autopilot.gcs_seen(v.t_us)
-    run(v, 5.2)
+    run(v, 5.0 + CHECK_S)
     assert v.autopilot.mode == CopterMode.LOITER
     assert said(v) == ["GCS Failsafe - Continuing Pilot Control"]
     v = hovering_in(CopterMode.LOITER, replace(ON, options=0))
     v.autopilot.gcs_seen(v.t_us)
-    run(v, 5.2)
+    run(v, 5.0 + CHECK_S)
     assert v.autopilot.mode == CopterMode.LAND and said(v) == ["GCS Failsafe"]
 
 
@@ -295,7 +299,7 @@ def test_airborne_in_a_stock_mode_low_battery_lands() -> None:
     v = hovering_in(CopterMode.LOITER)
     ap = v.autopilot
     ap.failsafe_settings = replace(ON, sim_voltage=10.3)
-    run(v, 10.2)
+    run(v, 10.0 + CHECK_S)
     assert said(v) == ["Battery 1 is low 10.30V used 0 mAh", "Battery Failsafe"]
     assert ap.mode == CopterMode.LAND and ap.armed
 
@@ -324,7 +328,7 @@ def test_gcs_loss_while_disarmed_is_announced_only() -> None:
     v = SimVehicle(make_config(), 0, None)
     v.autopilot.failsafe_settings = ON
     v.autopilot.gcs_seen(v.t_us)
-    run(v, 5.2)
+    run(v, 5.0 + CHECK_S)
     assert said(v) == ["GCS Failsafe"] and v.autopilot.mode == CopterMode.STABILIZE
 
 
@@ -424,7 +428,7 @@ def test_a_low_simulated_battery_over_udp_gives_the_battery_texts(rig: Rig) -> N
                                          0, 0))  # SYS_STATUS
     rig.settle(5)
     assert gcs.of_type("SYS_STATUS")[-1].voltage_battery == 10200
-    fly(rig, 10.1, None, beat=False)
+    fly(rig, 10.0 + CHECK_S, None, beat=False)
     assert "Battery 1 is low 10.20V used 0 mAh" in texts(gcs)
     assert "Battery Failsafe - Disarming" in texts(gcs)  # landed in STABILIZE
     assert not rig.vehicle.autopilot.armed
@@ -463,3 +467,25 @@ def test_only_the_ground_stations_heartbeat_override_and_manual_control_count() 
         assert counts(gcs, gcs.mav.heartbeat_encode(6, 8, 0, 0, 0))
     finally:
         r.close()
+
+
+def test_the_checks_run_at_arducopters_scheduler_rates() -> None:
+    """failsafe_gcs_check in three_hz_loop, the battery monitor at 10 Hz: not every tick."""
+    v = SimVehicle(make_config(), 0, None)
+    ap = v.autopilot
+    arm_past_delay(v)
+    calls = {"gcs": 0, "battery": 0}
+    gcs_update, battery_check = ap.gcs_watch.update, ap.battery.check
+
+    def counted_gcs(*a: object) -> object:
+        calls["gcs"] += 1
+        return gcs_update(*a)  # type: ignore[arg-type]
+
+    def counted_battery(*a: object) -> object:
+        calls["battery"] += 1
+        return battery_check(*a)  # type: ignore[arg-type]
+
+    ap.gcs_watch.update = counted_gcs  # type: ignore[method-assign]
+    ap.battery.check = counted_battery  # type: ignore[method-assign]
+    run(v, 3.0)
+    assert calls["gcs"] in (9, 10) and calls["battery"] in (30, 31), calls
