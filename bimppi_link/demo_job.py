@@ -139,7 +139,8 @@ def _fly(s: Session, job: job_file.JobFile, total: int, kill_at: int,
         return f"JOB_START refused: {why}"
     say("job started")
     if 0 <= kill_at < total - 1:
-        if not s.gcs.wait_text(NODE, f"JOB: stop {kill_at}/{total}", s.wall(300)):
+        # in simulated time: in lock-step the host's load slows the simulation
+        if not s.gcs.wait_text_sim(NODE, f"JOB: stop {kill_at}/{total}", 300.0):
             return f"stop {kill_at} was never recorded"
         time.sleep(min(2.0, s.wall(2.0)))  # on the way to the next stop
         s.node.kill()
@@ -148,7 +149,7 @@ def _fly(s: Session, job: job_file.JobFile, total: int, kill_at: int,
         s.node = s.start_node("companion-restarted")
         if not s.gcs.wait_text(NODE, "resumed in INSPECT: job", s.wall(20), since=killed):
             return "the restarted companion did not take the job over"
-    done = s.gcs.wait_text(NODE, "JOB: complete", s.wall(60.0 * total))
+    done = s.gcs.wait_text_sim(NODE, "JOB: complete", 60.0 * total)
     if done is None:
         return "the job did not complete"
     say(done)

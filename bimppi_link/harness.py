@@ -223,6 +223,27 @@ class GroundStation:
             time.sleep(POLL_S)
         return None
 
+    def wait_text_sim(self, who: str, needle: str, sim_s: float, since: float = 0.0,
+                      wall_cap_s: float = 600.0) -> str | None:
+        """As wait_text, but the wait is `sim_s` of the autopilot's clock (its ATTITUDE):
+        in lock-step a loaded machine slows the simulation, not the wall clock, so a wall
+        bound would fail with the host's load. `wall_cap_s` only stops a hung run."""
+        end_wall = time.monotonic() + wall_cap_s
+        start_sim: float | None = None
+        while time.monotonic() < end_wall:
+            for text in self.texts(who, since):
+                if needle in text:
+                    return text
+            with self._lock:
+                now_sim = self.seen.sim_t
+            if now_sim is not None:
+                if start_sim is None:
+                    start_sim = now_sim
+                elif now_sim - start_sim > sim_s:
+                    return None
+            time.sleep(POLL_S)
+        return None
+
     def until_accepted(self, command: int | Command, *params: float, timeout: float,
                        retry_guards: frozenset[Guard] = PASSING_GUARDS
                        ) -> tuple[int | None, str]:

@@ -53,14 +53,16 @@ def test_the_example_job_survives_a_companion_kill_without_entering_a_keep_out_s
     result, why = s.gcs.until_accepted(raw_command(MAV_CMD_JOB_START), timeout=s.wall(15))
     assert result == MAV_RESULT_ACCEPTED, why
     # mid-job: stop 5 (350 deg) done, on the way to 330 over the top
-    assert s.gcs.wait_text(NODE, "JOB: stop 5/12", s.wall(90)), s.gcs.texts(NODE)
+    # waits in simulated time: in lock-step the host's load slows the simulation
+    assert s.gcs.wait_text_sim(NODE, "JOB: stop 5/12", 90.0), s.gcs.texts(NODE)
     time.sleep(s.wall(2.0) - 5.0 if s.wall(2.0) > 5.0 else 0.5)
     s.node.kill()
     killed = time.monotonic()
     s.node = s.start_node("companion-restarted")
+    # the restart is the companion process starting: a wall-clock wait
     resumed = s.gcs.wait_text(NODE, "resumed in INSPECT: job from", s.wall(20), since=killed)
     assert resumed is not None, s.node.tail()
-    done = s.gcs.wait_text(NODE, "JOB: complete", s.wall(90), since=killed)
+    done = s.gcs.wait_text_sim(NODE, "JOB: complete", 90.0, since=killed)
     assert done == "JOB: complete, 12 of 12 stops", (done, s.gcs.texts(NODE, killed))
     assert s.sitl is not None
     s.sitl.stop()  # its logs complete
