@@ -28,9 +28,12 @@ from ..plant import PipeRotation
 from .base import Gains
 from .sdre import IntegralSdreController, exact_k12_k22
 
-# Below this reference rate (rad/s) the friction feed-forward fades out linearly: a plan's
-# ramp-in is 0.6 s long, and a step of the whole Coulomb torque at its first sample kicks.
-FRICTION_RAMP_RATE = math.radians(2.0)
+# Below this reference rate (rad/s) the friction feed-forward fades out linearly, so that it
+# does not step at a plan's first sample (a kick if the friction is overestimated). Small: the
+# gear is held by static friction until the whole Coulomb torque is there, and while the
+# feed-forward fades in the integrator winds up against it and throws the vehicle ahead at
+# the breakaway (2 deg/s, 1.3 s of a 1.5 deg/s^2 plan, gave 1.4 deg of overshoot offline).
+FRICTION_RAMP_RATE = math.radians(0.5)
 
 
 class AdaptiveIntegralSdreController(IntegralSdreController):
