@@ -15,12 +15,17 @@ from __future__ import annotations
 
 import math
 
+from .breakaway import Breakaway, BreakawaySettings
 from .config import Config
 from .control.adaptive import AdaptiveIntegralSdreController
 from .identify import PARAMETERS, Estimate, EstimatorSettings, PlantParameters, RlsEstimator
 from .pipeline import InspectionOutput
 from .plant import PipeRotation
 from .protocol import EstimateValue
+
+# |sin(phi)| up to which a breakaway is measured on the configured gravity (11.5 deg from the
+# top or the bottom): 0.3 m g r sin(phi) stays below 0.1 of the Coulomb torque there.
+BREAKAWAY_MAX_SIN = 0.2
 
 
 def nominal_parameters(cfg: Config) -> PlantParameters:
@@ -67,6 +72,10 @@ class Adaptation:
                                                    settings or estimator_settings(cfg))
         self.estimate: Estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
+        self.breakaway = Breakaway(cfg.vehicle.weight_n, BreakawaySettings(
+            motor_lag_s=self.estimator.settings.motor_lag_s,
+            max_friction_arm_m=self.estimator.settings.max_friction_arm_m)) \
+            if cfg.adaptive.breakaway_friction else None
 
     def update(self, phi: float, phi_dot: float, out: InspectionOutput, dt: float) -> bool:
         """Feed one sample: the state the controller saw (phi rad unwrapped, phi_dot rad/s),
@@ -78,18 +87,39 @@ class Adaptation:
         else:
             push = -(out.forces[0] + out.forces[1] + out.forces[2] + out.forces[3])
             used = self.estimator.update(phi, phi_dot, out.torque, push, dt, out.saturated)
+            if self.breakaway is not None:
+                self._breakaway(phi, out.torque, push, dt)
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
         return used
+
+    def _breakaway(self, phi: float, torque: float, push: float, dt: float) -> None:
+        assert self.breakaway is not None
+        g = self.estimate.used
+        arm = self.breakaway.update(phi, torque, push, dt,
+                                    g.gravity_moment * math.cos(g.com_offset_rad),
+                                    g.gravity_moment * math.sin(g.com_offset_rad),
+                                    self.controller.reference_rate)
+        gravity_known = self.estimate.trusted[1] and self.estimate.trusted[2]
+        # Away from the top and the bottom an error of the configured m g r (30 % with a
+        # payload) is read as friction; there, only a trusted gravity model will do.
+        if arm is not None and not self.estimate.trusted[4] \
+                and (gravity_known or abs(math.sin(phi)) <= BREAKAWAY_MAX_SIN):
+            self.estimator.seed_friction(arm)
+            self.controller.rebase()
 
     def resync(self) -> None:
         """The torques of the last samples were not applied as sent (a HOLD, a restart):
         keep the estimate, restart the estimator's filters."""
         self.estimator.restart_filters()
+        if self.breakaway is not None:
+            self.breakaway.reset()
 
     def reset(self) -> None:
         """Forget the estimate (new pipe or payload): back to the configured law."""
         self.estimator.reset()
+        if self.breakaway is not None:
+            self.breakaway.reset()
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
 

@@ -152,6 +152,10 @@ class AdaptiveConfig:
                                   doc="m, configured Coulomb friction arm mu r_pipe: "
                                       "torque = it x the normal force (the estimator's prior "
                                       "and fallback; 0.008 for the SITL's mu 0.1, 16 cm pipe)")
+    breakaway_friction: bool = field(False, doc="measure the friction arm when the gear "
+                                                "breaks free of static friction (a plan's "
+                                                "start) and fly it until the estimator's "
+                                                "own is trusted (breakaway.py)")
     viscous_nm_s_rad: float = field(0.0, check=in_range(0.0, 1.0),
                                     doc="N m s/rad, configured viscous friction (prior and "
                                         "fallback)")

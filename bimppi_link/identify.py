@@ -157,6 +157,16 @@ class RlsEstimator:
         self._filt: np.ndarray | None = None  # filtered [phi_dot, tau, sin, cos, phi_dot, sgn N]
         self._moving_s = 0.0  # s since the rate last was below min_rate
         self._arc = (math.inf, -math.inf)  # (lowest, highest) phi of the samples used
+        self.friction_seed: float | None = None  # k measured at a breakaway (m)
+
+    def seed_friction(self, arm_m: float) -> None:
+        """A friction arm k (m) measured directly (breakaway.py): the estimate starts from it
+        and flies it until the regression's own k is trusted. Clipped to the bounds."""
+        if not math.isfinite(arm_m):
+            return
+        arm = min(max(arm_m, 0.0), self.settings.max_friction_arm_m)
+        self.friction_seed = arm
+        self.theta[4] = arm / self._scale[4]
 
     def restart_filters(self) -> None:
         """Keep the estimate, drop the filter and motor-model states: the torques the
@@ -274,6 +284,9 @@ class RlsEstimator:
         # gs and gc only make sense together (magnitude and offset of one torque).
         both_g = trusted[1] and trusted[2]
         pick = (trusted[0], both_g, both_g, trusted[3], trusted[4])
+        if not trusted[4] and self.friction_seed is not None:
+            th0 = th0.copy()
+            th0[4] = self.friction_seed  # measured, better than the configured one
         used = np.where(pick, theta, th0)
         return Estimate(tuple(float(v) for v in theta),  # type: ignore[arg-type]
                         tuple(float(v) for v in std),  # type: ignore[arg-type]

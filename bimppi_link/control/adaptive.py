@@ -91,6 +91,17 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             self.q11, self.q22, self.r, self.integral_gain = self._weights[compensate]
             self._switch_pending = True  # re-set the integrator at the next sample's state
 
+    @property
+    def reference_rate(self) -> float:
+        """rad/s: the reference's rate at the last step."""
+        return self._ref_rate
+
+    def rebase(self) -> None:
+        """The feed-forward's model changed under a running integrator (a friction measured
+        at the breakaway): re-set the integrator at the next sample so that the torque
+        continues; what it had built up against the stiction is now the feed-forward."""
+        self._switch_pending = True
+
     def pd_gains(self, phi: float) -> tuple[float, float]:
         g = self.plant.input_gain
         f = 0.0 if self.gravity_compensation else \
