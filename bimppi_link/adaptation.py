@@ -26,6 +26,8 @@ from .protocol import EstimateValue
 # |sin(phi)| up to which a breakaway is measured on the configured gravity (11.5 deg from the
 # top or the bottom): 0.3 m g r sin(phi) stays below 0.1 of the Coulomb torque there.
 BREAKAWAY_MAX_SIN = 0.2
+# s within breakaway.py's band (0.2 deg) for the gear to count as stuck: below 2 deg/s.
+STUCK_S = 0.1
 
 
 def nominal_parameters(cfg: Config) -> PlantParameters:
@@ -58,7 +60,8 @@ def make_adaptive(cfg: Config) -> AdaptiveIntegralSdreController:
         gravity_compensation=a.gravity_compensation,
         compensated_weights=(_or(a.q11, ctl.sdre.q11), _or(a.q22, ctl.sdre.q22),
                              _or(a.r, ctl.sdre.r), _or(a.integral_gain, ctl.integral_gain)),
-        integrator_limit_nm=ctl.integrator_limit_nm)
+        integrator_limit_nm=ctl.integrator_limit_nm,
+        stiction_integrator=a.stiction_integrator)
 
 
 class Adaptation:
@@ -103,6 +106,7 @@ class Adaptation:
         gravity_known = self.estimate.trusted[1] and self.estimate.trusted[2]
         # Away from the top and the bottom an error of the configured m g r (30 % with a
         # payload) is read as friction; there, only a trusted gravity model will do.
+        self.controller.gear_stuck = self.breakaway.still_s >= STUCK_S
         if arm is not None and not self.estimate.trusted[4] \
                 and (gravity_known or abs(math.sin(phi)) <= BREAKAWAY_MAX_SIN):
             self.estimator.seed_friction(arm)

@@ -66,6 +66,11 @@ class Breakaway:
         self._stuck_s = 0.0
         self._history: deque[tuple[float, float, float]] = deque()  # (angle, phi, torque)
 
+    @property
+    def still_s(self) -> float:
+        """s the (low-passed) angle has stayed within the band: > band / rate at any rate."""
+        return self._stuck_s
+
     def update(self, phi: float, torque: float, push: float, dt: float,
                gravity_sin: float, gravity_cos: float, reference_rate: float) -> float | None:
         """One sample: roll phi (rad), the roll torque the mixer kept (N m), the push toward

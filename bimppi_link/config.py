@@ -156,6 +156,9 @@ class AdaptiveConfig:
                                                 "breaks free of static friction (a plan's "
                                                 "start) and fly it until the estimator's "
                                                 "own is trusted (breakaway.py)")
+    stiction_integrator: bool = field(False, doc="hold the integrator while the gear is "
+                                                 "stuck ahead of the reference (needs "
+                                                 "breakaway_friction: it tells stuck)")
     viscous_nm_s_rad: float = field(0.0, check=in_range(0.0, 1.0),
                                     doc="N m s/rad, configured viscous friction (prior and "
                                         "fallback)")

@@ -45,7 +45,7 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
                  integral_gain: float, *, push_n: float, weight_n: float,
                  friction_compensation: bool = True, gravity_compensation: bool = False,
                  compensated_weights: tuple[float, float, float, float] | None = None,
-                 **kwargs: object) -> None:
+                 stiction_integrator: bool = False, **kwargs: object) -> None:
         """q11, q22, r, integral_gain: the configured (fallback) law. `push_n`: the contact
         push toward the pipe (N), `weight_n`: m g configured (N), for the normal force
         N(phi) = push + W cos(phi) of the friction model. `compensated_weights`: (q11, q22,
@@ -63,6 +63,12 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         self.model = PlantParameters(plant.inertia, plant.gravity_moment, 0.0, 0.0, 0.0)
         self._ref_rate = 0.0
         self.last_compensation = 0.0  # N m, logged
+        # Stiction-aware integrator: while the gear is stuck ahead of the reference (set
+        # from outside, `gear_stuck`), the integrator holds. Static friction holds the
+        # vehicle there until the reference comes by; integrating the error meanwhile only
+        # unwinds the torque the next breakaway needs (stick-slip with the tuned K_I).
+        self.stiction_integrator = stiction_integrator
+        self.gear_stuck = False
 
     def set_model(self, model: PlantParameters | Estimate) -> None:
         """Fly with these parameters from the next sample (an Estimate: its `used` ones).
@@ -137,4 +143,9 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         if self._switch_pending:
             self._switch_pending = False
             self.reset(phi, phi_dot, phi_ref, phi_ref_dot, self.last_torque)
-        return super().step(phi, phi_dot, phi_ref, phi_ref_dot, dt, torque_limit)
+        held = self.integral
+        torque = super().step(phi, phi_dot, phi_ref, phi_ref_dot, dt, torque_limit)
+        if self.stiction_integrator and self.gear_stuck \
+                and (phi - phi_ref) * self._ref_rate > 0.0:
+            self.integral = held  # stuck ahead: wait for the reference, keep the push
+        return torque

@@ -10,6 +10,7 @@ adaptive:
   min_gravity_arc_deg: 90.0    # trust the gravity terms only after a quarter turn of data
   friction_compensation: true
   breakaway_friction: true     # measure k when the gear breaks free at a plan's start
+  stiction_integrator: true    # hold the integrator while stuck ahead of the reference
   friction_arm_m: 0.008        # m: mu r_pipe of the SITL's pipe (mu 0.1, 16 cm): the prior
   viscous_nm_s_rad: 0.0        # N m s/rad
   forgetting: 0.9995           # per 5 ms sample: a memory of about 10 s
