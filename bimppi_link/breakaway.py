@@ -64,6 +64,7 @@ class Breakaway:
         self._torque: float | None = None  # lagged torque
         self._anchor = 0.0
         self._stuck_s = 0.0
+        self._anchored_s = 0.0  # s since the anchor was set at a stop
         self._history: deque[tuple[float, float, float]] = deque()  # (angle, phi, torque)
 
     @property
@@ -99,7 +100,11 @@ class Breakaway:
             if self._stuck_s - dt < s.min_stuck_s <= self._stuck_s:
                 # Stuck: where it stands now (the filter has settled), not where the band
                 # was entered while it was still moving.
-                self._anchor = self._angle
+                self._anchor, self._anchored_s = self._angle, 0.0
+            elif self._stuck_s >= s.min_stuck_s:
+                # From then on the mean of the angle: the noise would move the onset.
+                self._anchored_s += dt
+                self._anchor += dt / self._anchored_s * (self._angle - self._anchor)
             return None
         was_stuck = self._stuck_s >= s.min_stuck_s
         anchor = self._anchor

@@ -53,10 +53,10 @@ def test_reads_the_friction_arm_of_a_known_stick_slip(arm, gravity, start, ramp,
         if k is not None:
             found.append(k)
     assert found, "no breakaway seen"
-    # The first one, in torque: within 10 %, plus what the ramp adds in 30 ms (the onset
-    # is found to about that through the noise and the filters).
+    # The first one, in torque: within 10 % or 0.02 N m (the angle noise's floor), plus
+    # what the ramp adds in 30 ms (the onset is found to about that through the filters).
     normal = PUSH + WEIGHT * math.cos(start)
-    assert abs(found[0] - arm) * normal <= 0.10 * arm * normal + 0.03 * ramp
+    assert abs(found[0] - arm) * normal <= max(0.10 * arm * normal, 0.02) + 0.03 * ramp
 
 
 def test_no_breakaway_against_the_reference_nor_at_rest_nor_when_implausible():
