@@ -18,6 +18,7 @@ import math
 from .breakaway import Breakaway, BreakawaySettings
 from .config import Config
 from .control.adaptive import AdaptiveIntegralSdreController
+from .delay import DelayPredictor
 from .identify import PARAMETERS, Estimate, EstimatorSettings, PlantParameters, RlsEstimator
 from .pipeline import InspectionOutput
 from .plant import PipeRotation
@@ -75,6 +76,10 @@ class Adaptation:
                                                    settings or estimator_settings(cfg))
         self.estimate: Estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
+        self.weight_n = cfg.vehicle.weight_n
+        # The loop's delay predictor, if any (the loop sets it): it is handed the friction
+        # flown with, so that a gear held by static friction is not predicted moving.
+        self.predictor: DelayPredictor | None = None
         self.breakaway = Breakaway(cfg.vehicle.weight_n, BreakawaySettings(
             motor_lag_s=self.estimator.settings.motor_lag_s,
             max_friction_arm_m=self.estimator.settings.max_friction_arm_m)) \
@@ -94,6 +99,10 @@ class Adaptation:
                 self._breakaway(phi, out.torque, push, dt)
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
+        if self.predictor is not None and self.controller.friction_compensation \
+                and not out.fault:
+            self.predictor.coulomb_nm = self.estimate.used.coulomb_nm(
+                push + self.weight_n * math.cos(phi))
         return used
 
     def _breakaway(self, phi: float, torque: float, push: float, dt: float) -> None:
@@ -124,6 +133,8 @@ class Adaptation:
         self.estimator.reset()
         if self.breakaway is not None:
             self.breakaway.reset()
+        if self.predictor is not None:
+            self.predictor.coulomb_nm = 0.0  # until the next sample says on what
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
 

@@ -21,6 +21,9 @@ from array import array
 from .plant import PipeRotation
 
 _INT64_MAX = (1 << 63) - 1
+# rad/s: a measured rate this small is the estimator's noise (0.57 deg/s sigma on the SITL
+# vehicle) on a gear that may be stuck (DelayPredictor.coulomb_nm).
+STILL_RATE = math.radians(2.0)
 
 
 class LoopDelayEstimator:
@@ -243,6 +246,11 @@ class DelayPredictor:
         # The torque in force before the oldest record: the reset torque, or the torque of
         # the record the ring last overwrote.
         self._before = 0.0
+        # N m, the gear's Coulomb limit over the horizon (the caller's model, 0: none). With
+        # it the gear sticks in the prediction as on the pipe: without it a vehicle held by
+        # static friction under the breakaway torque is predicted moving at up to 12 deg/s,
+        # and the rate feedback on that prediction pushes against the breakaway.
+        self.coulomb_nm = 0.0
 
     def reset(self, torque: float = 0.0) -> None:
         """Forget the history; `torque` (N m) is taken as applied over the whole horizon."""
@@ -306,7 +314,8 @@ class DelayPredictor:
             else:
                 t1 = sample_t
             if t1 > t0:
-                p, w = self._integrate(p, w, tau, t1 - t0)
+                p, w = self._integrate(p, w, tau, t1 - t0) if self.coulomb_nm <= 0.0 \
+                    else self._integrate_with_friction(p, w, tau, t1 - t0)
                 t0 = t1
             if k < n_in:
                 tau = taus[j]
@@ -336,3 +345,16 @@ class DelayPredictor:
             p, w = (p + sixth * (w + 2.0 * k2p + 2.0 * k3p + k4p),
                     w + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
         return p, w
+
+    def _integrate_with_friction(self, p: float, w: float, tau: float, h: float
+                                 ) -> tuple[float, float]:
+        """_integrate, except that a gear nearly still (|w| <= STILL_RATE) under torques the
+        Coulomb limit holds stays where it is, at rest (static friction, as sitl/physics.py
+        holds it). Only the hold: its kinetic part would make the prediction hinge on the
+        exact balance of torque, gravity and friction, which the model does not know well
+        (off by 30 % with a payload, that made the loop ring)."""
+        plant = self.plant
+        gravity = plant.gravity_sign * plant.gravity_moment * math.sin(p)
+        if abs(w) <= STILL_RATE and abs(tau + gravity) <= self.coulomb_nm:
+            return p, 0.0
+        return self._integrate(p, w, tau, h)

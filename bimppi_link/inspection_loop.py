@@ -173,6 +173,8 @@ class InspectionLoop:
         if ds.compensate:
             pipeline.predictor = DelayPredictor(pipeline.plant, lag_s=ds.motor_lag_s,
                                                 max_delay_s=ds.max_delay_s + ds.motor_lag_s)
+            if adaptation is not None:
+                adaptation.predictor = pipeline.predictor  # gets the friction flown with
         return cls(pipeline, machine, AngleTracker(settings.angle_check()),
                    Supervisor(settings.supervisor_limits(
                        machine.p.hold_gap_s, cfg.inspection.tracking_bound_deg)),

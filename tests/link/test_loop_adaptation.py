@@ -182,3 +182,17 @@ def test_without_excitation_or_with_nan_samples_the_configured_law_stays() -> No
     assert not adaptation.controller.gravity_compensation
     nominal = Adaptation(ADAPTIVE).estimate.used
     assert e.used == nominal
+
+
+def test_the_loop_hands_the_friction_flown_with_to_its_delay_predictor() -> None:
+    loop, adaptation = adapted_loop()
+    predictor = loop.pipeline.predictor
+    assert predictor is not None and adaptation.predictor is predictor
+    World(loop, perturbed()).enter_i()
+    push = ADAPTIVE.inspection.contact_margin * ADAPTIVE.vehicle.weight_n
+    expected = adaptation.estimate.used.friction_arm_m * (push + ADAPTIVE.vehicle.weight_n)
+    assert predictor.coulomb_nm == pytest.approx(expected, rel=0.01)  # on top, in I
+    adaptation.reset()
+    assert predictor.coulomb_nm == 0.0
+    tuned = InspectionLoop.build(config.load("tuned"), SETTINGS)
+    assert tuned.pipeline.predictor is not None and tuned.pipeline.predictor.coulomb_nm == 0.0
