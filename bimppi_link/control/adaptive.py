@@ -69,6 +69,7 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         # unwinds the torque the next breakaway needs (stick-slip with the tuned K_I).
         self.stiction_integrator = stiction_integrator
         self.gear_stuck = False
+        self._was_at_rest = True  # the reference's rate was 0 at the last step
 
     def set_model(self, model: PlantParameters | Estimate) -> None:
         """Fly with these parameters from the next sample (an Estimate: its `used` ones).
@@ -140,6 +141,17 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         # depend on it (unlike sdc_seen_by_feedback).
         self.gravity_feedforward = self.friction_compensation or self.gravity_compensation
         self.last_compensation = self.feedforward(phi)
+        starting = self.stiction_integrator and self._ref_rate != 0.0 and self._was_at_rest
+        self._was_at_rest = self._ref_rate == 0.0
+        if starting:
+            # A plan leaves from rest: what the integrator held there is whatever static
+            # friction took (anything within +-k N), not a load, and added to the friction
+            # feed-forward it broke the gear free early or late. Start from the model's
+            # holding torque instead; the feed-forward brings the breakaway's.
+            self._switch_pending = False
+            self.reset(phi, phi_dot, phi_ref, phi_ref_dot,
+                       -self.plant.gravity_sign * self.model.gravity_moment
+                       * math.sin(phi + self.model.com_offset_rad))
         if self._switch_pending:
             self._switch_pending = False
             self.reset(phi, phi_dot, phi_ref, phi_ref_dot, self.last_torque)

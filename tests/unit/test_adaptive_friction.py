@@ -65,3 +65,16 @@ def test_the_adaptation_tells_the_controller_when_the_gear_is_still() -> None:
         adaptation.update(phi, 0.0, out, DT)
         seen.append(adaptation.controller.gear_stuck)
     assert not seen[0] and all(seen[25:40]) and not seen[-1]
+
+
+def test_a_plan_leaving_from_rest_drops_what_static_friction_held() -> None:
+    controller = Adaptation(CFG).controller
+    for _ in range(400):  # at rest on top, 0.3 deg behind a still reference
+        controller.step(0.0, 0.0, math.radians(0.3), 0.0, DT, 2.5)
+    held = controller.last_torque
+    assert held > 0.1  # N m: the integrator's charge, which static friction took
+    accel = math.radians(CFG.inspection.plan_accel_deg_s2)
+    first = controller.step(0.0, 0.0, math.radians(0.3), accel * DT, DT, 2.5)
+    # The model's holding torque on top is 0; what remains is this sample's P, D and
+    # feed-forward, not the charge.
+    assert abs(first) < 0.05 < held - first
