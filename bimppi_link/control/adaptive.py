@@ -17,6 +17,11 @@ and its weights are softer. A switch between the two is bumpless (the integrator
 so that the torque continues). Other untrusted parameters are the configured ones
 (Estimate.used), so with no estimate this is IntegralSdreController with the configured
 weights, plus the configured friction (0 by default).
+
+Against the gear's static friction, with `stiction_integrator` (docs/tuning.md, "The
+breakaway"): the integrator holds while the gear is stuck ahead of the reference
+(`gear_stuck`, told by the caller), and a plan leaving from rest starts from the model's
+holding torque, not from whatever the integrator held at rest.
 """
 
 from __future__ import annotations
