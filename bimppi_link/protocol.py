@@ -49,12 +49,16 @@ MAV_CMD_IMAGE_START_CAPTURE = 2000  # to CAMERA_COMPID: param3 images, param4 se
 MAV_CMD_PLAN_START = 31010  # MAV_CMD_USER_1
 MAV_CMD_PLAN_ABORT = 31011  # MAV_CMD_USER_2
 MAV_CMD_PLAN_GOTO = 31012  # MAV_CMD_USER_3: go to an angle from anywhere on the pipe (v2)
+MAV_CMD_DO_SET_RELAY = 181  # a job's relay payload, to the autopilot: param1 relay, param2 on/off
+MAV_CMD_DO_SET_SERVO = 183  # a job's servo payload, to the autopilot: param1 servo, param2 PWM
+MSG_CAMERA_IMAGE_CAPTURED = 263
 
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_TEMPORARILY_REJECTED = 1
 MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
+MAV_RESULT_IN_PROGRESS = 5
 
 MAV_SEVERITY_CRITICAL = 2
 MAV_SEVERITY_ERROR = 3
@@ -322,7 +326,7 @@ class JobItem(IntEnum):
 
 
 class JobState(IntEnum):
-    """The companion's job state, reported as JobValue.STATE."""
+    """The companion's job state, reported as CompanionValue.JOB_STATE."""
 
     NONE = 0
     LOADED = 1
@@ -330,16 +334,6 @@ class JobState(IntEnum):
     PAUSED = 3
     DONE = 4
     ABORTED = 5
-
-
-class JobValue(StrEnum):
-    """The companion's job progress, NAMED_VALUE_FLOATs beside CompanionValue's, sent by a
-    companion that flies jobs (the ground station shows them when they come)."""
-
-    STATE = "LNK_JSTATE"  # JobState
-    DONE = "LNK_JDONE"  # stops done
-    STOPS = "LNK_JSTOPS"  # stops in the job
-    COVERED = "LNK_JCOV"  # deg covered
 
 
 JOB_TEXT_PREFIX = "JOB: "  # the companion's STATUSTEXT per stop and at the end of a job
@@ -424,6 +418,11 @@ class CompanionValue(StrEnum):
     REF = "LNK_REF"  # rad, the reference
     PHI = "LNK_PHI"  # rad, the angle
     TAU = "LNK_TAU"  # N m, the roll torque
+    # a job's progress, once a second beside the statistics (docs/jobs.md)
+    JOB_STATE = "LNK_JSTATE"  # a JobState
+    JOB_DONE = "LNK_JDONE"  # stops done
+    JOB_STOPS = "LNK_JSTOPS"  # stops in the job
+    JOB_COVERED = "LNK_JCOV"  # deg of the pipe the job's moves have swept so far
 # (+ COMPANION_VALUE_PREFIX + accounting.InputCounts.named_values: datagrams dropped)
 
 

@@ -42,10 +42,10 @@ from ..protocol import (
     NV_TORQUE,
     RC_CHANNEL_THROTTLE,
     TEXT_STREAM_LOST,
+    CompanionValue,
     EchoState,
     EstimateValue,
     JobState,
-    JobValue,
     Regime,
     hold_pwm,
     regime_of_mode,
@@ -451,7 +451,7 @@ def format_status(model: StatusModel, now: float) -> list[str]:
 
 def job_state(st: Status) -> JobState | None:
     """The companion's job state from its values; None: it has not sent one."""
-    value = st.values.get(JobValue.STATE)
+    value = st.values.get(CompanionValue.JOB_STATE)
     if value is None:
         return None
     try:
@@ -479,9 +479,11 @@ def job_line(st: Status) -> str | None:
     def count(name: str) -> str:
         return f"{v[name]:.0f}" if name in v else "?"
 
-    covered = f"{v[JobValue.COVERED]:.0f}°" if JobValue.COVERED in v else "?°"
+    cov = CompanionValue.JOB_COVERED
+    covered = f"{v[cov]:.0f}°" if cov in v else "?°"
     last = last_job_text(st)
-    return (f"job  {state.name}  stops {count(JobValue.DONE)}/{count(JobValue.STOPS)}  "
+    done, stops = count(CompanionValue.JOB_DONE), count(CompanionValue.JOB_STOPS)
+    return (f"job  {state.name}  stops {done}/{stops}  "
             f"covered {covered}" + (f"  (last: {last.text})" if last is not None else ""))
 
 
@@ -556,8 +558,8 @@ def status_line(model: StatusModel, now: float) -> str:
         echo = {0: "off", 1: "ACTIVE", 2: "HOLD"}.get(st.echo_state, str(st.echo_state))
     state = job_state(st)
     job = "" if state is None or state is JobState.NONE else \
-        f" job {state.name} {st.values.get(JobValue.DONE, math.nan):.0f}/" \
-        f"{st.values.get(JobValue.STOPS, math.nan):.0f}"
+        f" job {state.name} {st.values.get(CompanionValue.JOB_DONE, math.nan):.0f}/" \
+        f"{st.values.get(CompanionValue.JOB_STOPS, math.nan):.0f}"
     return (f"BiMPPI {mode_name(st.ap_mode)} node:{companion_state_name(st.companion_state)} "
             f"roll {_deg(roll, 1).strip()} ref {_deg(st.phi_ref, 1).strip()} "
             f"err {_deg(error, 1).strip()} pwm {pwm} stream {echo}{job}"

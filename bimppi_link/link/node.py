@@ -19,6 +19,7 @@ import math
 import select
 import struct
 import time
+from pathlib import Path
 from typing import Any
 
 from .. import accounting, texts
@@ -30,21 +31,29 @@ from ..events import (
     CommandMode,
     Escalated,
     LoopEvent,
+    PersistJob,
     PersistPlan,
     SampleRefused,
     SamplesValidAgain,
     Say,
+    StopRecorded,
+    TriggerPayload,
     refusal_text,
 )
+from ..gcs.coverage import stops_csv
 from ..inspection_loop import AttitudeSample, Frame, InspectionLoop, ResumeState
+from ..job_runner import progress
 from ..modes import ModeManager, Telemetry
 from ..protocol import (
     ACTUATOR_GROUP,
     AUTOPILOT_COMPID,
+    CAMERA_COMPID,
     COMPANION_COMPID,
     DEFAULT_SYSID,
     MAV_AUTOPILOT_INVALID,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_DO_SET_RELAY,
+    MAV_CMD_DO_SET_SERVO,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -70,18 +79,21 @@ from .job_link import JobLink
 from .link_watch import LinkWatch
 from .logs import Logs
 from .loop_stats import LoopStats, companion_values
+from .payload import PayloadAnswer, PayloadCommand, PayloadTrigger
 from .settings import CompanionSettings
 from .silence import SilenceWatch, waiting_for
 from .stalls import Stall, StallMonitor
 from .watchdog import Notifier
 
 log = logging.getLogger("bimppi.link")
+_TLOG_STAMP = struct.Struct(">Q").pack  # a .tlog record's prefix: wall time, us, big-endian
 _NO_LABEL = contextlib.nullcontext()
 
 
 def _unlabelled(_label: str) -> contextlib.nullcontext[None]:
     return _NO_LABEL
 
+STOPS_CSV = "coverage.csv"  # a job's stop records, in the log directory (docs/jobs.md)
 MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
@@ -101,6 +113,8 @@ class Node:
         self.notifier = Notifier()
         self.logs = Logs(settings.logs)
         self.state_file = settings.resolved_state_file()
+        self.payload = PayloadTrigger(settings.payload)
+        self.stops_csv = Path(settings.logs.dir) / STOPS_CSV if settings.logs.dir else None
         self._stop = False
 
         ls = settings.link
@@ -154,6 +168,7 @@ class Node:
         self._text_id = 0
         self._texts = texts.TextLimiter()
         self._dropped_logged = 0
+        self._fds = self._select_fds()
 
     @property
     def machine(self) -> ModeManager:
@@ -185,19 +200,10 @@ class Node:
                  self.settings.vehicle_config or "paper (shipped default)",
                  self.controller_kind, self.settings.streams.attitude_hz)
         self.notifier.ready("waiting for the autopilot")
-        fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
+        self._fds = self._select_fds()  # a transport may have been replaced since __init__
         try:
             while not self._stop and (end is None or time.monotonic() < end):
-                if fds and len(fds) == len(self.links):
-                    try:
-                        select.select(fds, [], [], 0.01)
-                    except (OSError, ValueError):
-                        time.sleep(0.001)
-                else:
-                    time.sleep(0.001)
-                for conn in self.links:
-                    self._drain(conn)
-                self._periodic(time.monotonic())
+                self.poll_once(0.01)
         finally:
             self.notifier.stopping()
             if self.signer is not None:
@@ -206,6 +212,32 @@ class Node:
             self.logs.close()
             log.info("companion stopped (%d frames sent)", self.stats.frames_total)
 
+    def _select_fds(self) -> list[int] | None:
+        """Every link's descriptor for select, or None if a link has none (then poll)."""
+        fds = [fd for fd in (getattr(c, "fd", None) for c in self.links) if fd is not None]
+        return fds if fds and len(fds) == len(self.links) else None
+
+    def poll_once(self, timeout_s: float) -> None:
+        """One round of the loop: wait up to `timeout_s` for input, handle what arrived,
+        then the periodic work (run() repeats it; benchmarks/bench_sample.py drives it)."""
+        fds = self._fds
+        ready: list[int] | None = None  # None: every link may have input
+        if fds is not None:
+            try:
+                ready = select.select(fds, [], [], timeout_s)[0]
+            except (OSError, ValueError):
+                time.sleep(0.001)
+        else:
+            time.sleep(0.001)
+        for conn in self.links:
+            # A datagram link select found silent has nothing waiting: no receive.
+            # A byte stream is always asked: its receive also reopens it.
+            if ready is not None and conn.fd in ready and conn.transport.datagrams:
+                self._drain(conn, readable=True)
+            elif ready is None or not conn.transport.datagrams:
+                self._drain(conn)
+        self._periodic(time.monotonic())
+
     def close(self) -> None:
         if self._stalls is not None:
             self._stalls.close()  # its GC hook
@@ -213,13 +245,14 @@ class Node:
             with contextlib.suppress(Exception):
                 conn.close()
 
-    def _drain(self, conn: Any) -> None:
+    def _drain(self, conn: Any, readable: bool = False) -> None:
         """Everything queued on a link, in order; of several queued ATTITUDE samples
         only the newest is answered (the node fell behind: an old sample's frame would only
-        add latency), the others are counted as missed."""
+        add latency), the others are counted as missed. `readable`: select said so."""
         tlog = self._tlog if conn is self.ap else None
         try:
-            batch = conn.recv_batch()  # bounded: periodic work must still run under a flood
+            # bounded: periodic work must still run under a flood
+            batch = conn.recv_batch(readable=True) if readable else conn.recv_batch()
         except Exception as exc:
             self._garbage(f"receive error: {exc!r}")
             return
@@ -229,7 +262,7 @@ class Node:
                 if batch[i].get_type() == "ATTITUDE":
                     newest = i
                     break
-        stamp = struct.pack(">Q", int(time.time() * 1e6)) if tlog is not None else b""
+        stamp = _TLOG_STAMP(int(time.time() * 1e6)) if tlog is not None else b""
         for i, msg in enumerate(batch):
             try:
                 mtype = msg.get_type()
@@ -260,6 +293,10 @@ class Node:
             return
         if mtype.startswith("MISSION_") and conn is self.command_link \
                 and self.jobs.handle(msg, conn, self.sysid, time.monotonic()):
+            return
+        if comp == CAMERA_COMPID and conn is self.ap:
+            if self.sysid is not None and src == self.sysid:
+                self._on_camera(msg, mtype)
             return
         if comp != AUTOPILOT_COMPID or conn is not self.ap:
             return
@@ -331,8 +368,45 @@ class Node:
     def _on_ack(self, msg: Any) -> None:
         if msg.command == MAV_CMD_DO_SET_MODE:
             self._act(self.loop.mode_ack(msg.result))
+        elif msg.command in (MAV_CMD_DO_SET_RELAY, MAV_CMD_DO_SET_SERVO):
+            self._payload_answer(self.payload.ack(msg.command, msg.result, AUTOPILOT_COMPID,
+                                                  time.monotonic()))
         elif msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and msg.result != MAV_RESULT_ACCEPTED:
             log.warning("autopilot refused a message interval (result %d)", msg.result)
+
+    # --- a job's payload (payload.py) ----------------------------------------------------
+    def _on_camera(self, msg: Any, mtype: str) -> None:
+        if mtype == "COMMAND_ACK":
+            self._payload_answer(self.payload.ack(msg.command, msg.result, CAMERA_COMPID,
+                                                  time.monotonic()))
+        elif mtype == "CAMERA_IMAGE_CAPTURED":
+            self._payload_answer(self.payload.captured(int(msg.image_index),
+                                                       int(msg.capture_result), CAMERA_COMPID))
+
+    def _payload_answer(self, answer: PayloadAnswer | None) -> None:
+        if answer is not None:
+            log.info("payload: stop %d: %s", answer.stop, answer.text)
+            self._act(self.loop.payload_answer(answer.stop, answer.text))
+
+    def _send_payload(self, command: PayloadCommand) -> None:
+        if self.sysid is None:
+            return
+        self.ap.mav.command_long_send(self.sysid, command.component, command.command,
+                                      command.confirmation, *command.params)
+
+    def _write_stop(self, event: StopRecorded) -> None:
+        """Append the stop's record to the stops CSV (a new file with a job's first stop)."""
+        path, runner = self.stops_csv, self.machine.job
+        if path is None or runner is None:
+            return
+        tolerance = runner.job.job.dwell.tolerance_deg
+        fresh = event.done == 1 or not path.exists()
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with path.open("w" if fresh else "a", encoding="utf-8") as f:
+                f.write(stops_csv([event.record], tolerance, header=fresh))
+        except OSError as exc:
+            log.warning("cannot write %s: %s", path, exc)
 
     # --- the per-sample path ----------------------------------------------------------------
     def _on_attitude(self, msg: Any) -> None:
@@ -422,10 +496,11 @@ class Node:
         buf = self._frame_encoder.encode(frame.time_usec, ACTUATOR_GROUP, self.sysid,
                                          AUTOPILOT_COMPID, frame.wire_controls())
         self.ap.write(buf)
-        self.stats.frames += 1
-        self.stats.frames_total += 1
+        stats = self.stats
+        stats.frames += 1
+        stats.frames_total += 1
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)
+            self._tlog.write(_TLOG_STAMP(int(time.time() * 1e6)) + buf)
 
     # --- the loop's events ------------------------------------------------------------------
     def _act(self, events: list[LoopEvent]) -> None:
@@ -437,6 +512,13 @@ class Node:
                 self._command_mode(event.mode)
             elif isinstance(event, PersistPlan):
                 self._write_state_file(self.loop.resume_state(event.plan, keep_plan=False))
+            elif isinstance(event, PersistJob):
+                self._write_state_file(self.loop.resume_state())
+            elif isinstance(event, TriggerPayload):
+                self._send_payload(self.payload.trigger(event.stop, event.sequence,
+                                                        time.monotonic()))
+            elif isinstance(event, StopRecorded):
+                self._write_stop(event)
             elif isinstance(event, SampleRefused):
                 self._log_refused(event)
             elif isinstance(event, SamplesValidAgain):
@@ -547,6 +629,8 @@ class Node:
             self._check_link(now)
         self._check_stale(now)
         self.jobs.poll(now)
+        for command in self.payload.due(now):
+            self._send_payload(command)
         heard = self.watch.last_heard
         silent = self._silence.due(now, heard)
         if silent is not None:
@@ -577,10 +661,10 @@ class Node:
 
     def _check_stale(self, now: float) -> None:
         w = self._last_att_wall
-        if w is None or self._stale_reported or not self.machine.streaming:
+        if w is None or self._stale_reported:
             return
-        age_ms = (now - w) * 1e3
-        if age_ms > self.settings.streams.stale_ms:
+        age_ms = (now - w) * 1e3  # asked before the machine: almost always fresh
+        if age_ms > self.settings.streams.stale_ms and self.machine.streaming:
             self._stale_reported = True
             self.loop.stale()
             self._text(MAV_SEVERITY_WARNING, f"attitude stale {age_ms:.0f} ms: no frames, "
@@ -598,6 +682,7 @@ class Node:
         adaptation = self.loop.adaptation
         if adaptation is not None:
             values += adaptation.named_values()
+        values += progress(self.machine.job, self.tel.t)
         if self.sysid is not None:
             for c in self.links:
                 for name, value in values:

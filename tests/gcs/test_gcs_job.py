@@ -30,9 +30,9 @@ from bimppi_link.protocol import (
     MAV_MISSION_TYPE_MISSION,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
+    CompanionValue,
     JobControl,
     JobState,
-    JobValue,
     MissionResult,
 )
 from bimppi_link.texts import chunks
@@ -185,8 +185,8 @@ def test_job_start_pause_resume_abort_on_the_wire() -> None:
                     (MAV_CMD_JOB_CONTROL, JobControl.ABORT)]
 
 
-RUNNING = {JobValue.STATE: float(JobState.RUNNING), JobValue.DONE: 3.0,
-           JobValue.STOPS: 12.0, JobValue.COVERED: 60.0}
+RUNNING = {CompanionValue.JOB_STATE: float(JobState.RUNNING), CompanionValue.JOB_DONE: 3.0,
+           CompanionValue.JOB_STOPS: 12.0, CompanionValue.JOB_COVERED: 60.0}
 STOP_TEXT = "JOB: stop 3/12 at 60.02 deg, error 0.21 deg, camera image 3"
 
 
@@ -222,11 +222,11 @@ def test_the_status_screen_has_a_job_line_only_with_a_job() -> None:
     loaded = model_with(RUNNING, (STOP_TEXT, "attitude fresh again"))
     lines = format_status(loaded, 1.5)
     assert lines[3].startswith(f"job  RUNNING  stops 3/12  covered 60°  (last: {STOP_TEXT})")
-    none = model_with({JobValue.STATE: float(JobState.NONE)})
+    none = model_with({CompanionValue.JOB_STATE: float(JobState.NONE)})
     assert job_line(none.status) is None
     assert not any(line.startswith("job ") for line in format_status(none, 1.5))
     assert job_lines(none.status) == ["job  none loaded"]
-    done = model_with({JobValue.STATE: float(JobState.DONE)},
+    done = model_with({CompanionValue.JOB_STATE: float(JobState.DONE)},
                       ("JOB: complete, 12 of 12 stops",))
     assert job_line(done.status) == ("job  DONE  stops ?/?  covered ?°  "
                                      "(last: JOB: complete, 12 of 12 stops)")
