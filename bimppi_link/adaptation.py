@@ -15,12 +15,20 @@ from __future__ import annotations
 
 import math
 
+from .breakaway import Breakaway, BreakawaySettings
 from .config import Config
 from .control.adaptive import AdaptiveIntegralSdreController
+from .delay import DelayPredictor
 from .identify import PARAMETERS, Estimate, EstimatorSettings, PlantParameters, RlsEstimator
 from .pipeline import InspectionOutput
 from .plant import PipeRotation
 from .protocol import EstimateValue
+
+# |sin(phi)| up to which a breakaway is measured on the configured gravity (11.5 deg from the
+# top or the bottom): 0.3 m g r sin(phi) stays below 0.1 of the Coulomb torque there.
+BREAKAWAY_MAX_SIN = 0.2
+# s within breakaway.py's band (0.2 deg) for the gear to count as stuck: below 2 deg/s.
+STUCK_S = 0.1
 
 
 def nominal_parameters(cfg: Config) -> PlantParameters:
@@ -53,7 +61,8 @@ def make_adaptive(cfg: Config) -> AdaptiveIntegralSdreController:
         gravity_compensation=a.gravity_compensation,
         compensated_weights=(_or(a.q11, ctl.sdre.q11), _or(a.q22, ctl.sdre.q22),
                              _or(a.r, ctl.sdre.r), _or(a.integral_gain, ctl.integral_gain)),
-        integrator_limit_nm=ctl.integrator_limit_nm)
+        integrator_limit_nm=ctl.integrator_limit_nm,
+        stiction_integrator=a.stiction_integrator)
 
 
 class Adaptation:
@@ -67,6 +76,14 @@ class Adaptation:
                                                    settings or estimator_settings(cfg))
         self.estimate: Estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
+        self.weight_n = cfg.vehicle.weight_n
+        # The loop's delay predictor, if any (the loop sets it): it is handed the friction
+        # flown with, so that a gear held by static friction is not predicted moving.
+        self.predictor: DelayPredictor | None = None
+        self.breakaway = Breakaway(cfg.vehicle.weight_n, BreakawaySettings(
+            motor_lag_s=self.estimator.settings.motor_lag_s,
+            max_friction_arm_m=self.estimator.settings.max_friction_arm_m)) \
+            if cfg.adaptive.breakaway_friction else None
 
     def update(self, phi: float, phi_dot: float, out: InspectionOutput, dt: float) -> bool:
         """Feed one sample: the state the controller saw (phi rad unwrapped, phi_dot rad/s),
@@ -78,18 +95,46 @@ class Adaptation:
         else:
             push = -(out.forces[0] + out.forces[1] + out.forces[2] + out.forces[3])
             used = self.estimator.update(phi, phi_dot, out.torque, push, dt, out.saturated)
+            if self.breakaway is not None:
+                self._breakaway(phi, out.torque, push, dt)
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
+        if self.predictor is not None and self.controller.friction_compensation \
+                and not out.fault:
+            self.predictor.coulomb_nm = self.estimate.used.coulomb_nm(
+                push + self.weight_n * math.cos(phi))
         return used
+
+    def _breakaway(self, phi: float, torque: float, push: float, dt: float) -> None:
+        assert self.breakaway is not None
+        g = self.estimate.used
+        arm = self.breakaway.update(phi, torque, push, dt,
+                                    g.gravity_moment * math.cos(g.com_offset_rad),
+                                    g.gravity_moment * math.sin(g.com_offset_rad),
+                                    self.controller.reference_rate)
+        gravity_known = self.estimate.trusted[1] and self.estimate.trusted[2]
+        # Away from the top and the bottom an error of the configured m g r (30 % with a
+        # payload) is read as friction; there, only a trusted gravity model will do.
+        self.controller.gear_stuck = self.breakaway.still_s >= STUCK_S
+        if arm is not None and not self.estimate.trusted[4] \
+                and (gravity_known or abs(math.sin(phi)) <= BREAKAWAY_MAX_SIN):
+            self.estimator.seed_friction(arm)
+            self.controller.rebase()
 
     def resync(self) -> None:
         """The torques of the last samples were not applied as sent (a HOLD, a restart):
         keep the estimate, restart the estimator's filters."""
         self.estimator.restart_filters()
+        if self.breakaway is not None:
+            self.breakaway.reset()
 
     def reset(self) -> None:
         """Forget the estimate (new pipe or payload): back to the configured law."""
         self.estimator.reset()
+        if self.breakaway is not None:
+            self.breakaway.reset()
+        if self.predictor is not None:
+            self.predictor.coulomb_nm = 0.0  # until the next sample says on what
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
 

@@ -17,6 +17,11 @@ and its weights are softer. A switch between the two is bumpless (the integrator
 so that the torque continues). Other untrusted parameters are the configured ones
 (Estimate.used), so with no estimate this is IntegralSdreController with the configured
 weights, plus the configured friction (0 by default).
+
+Against the gear's static friction, with `stiction_integrator` (docs/tuning.md, "The
+breakaway"): the integrator holds while the gear is stuck ahead of the reference
+(`gear_stuck`, told by the caller), and a plan leaving from rest starts from the model's
+holding torque, not from whatever the integrator held at rest.
 """
 
 from __future__ import annotations
@@ -28,9 +33,12 @@ from ..plant import PipeRotation
 from .base import Gains
 from .sdre import IntegralSdreController, exact_k12_k22
 
-# Below this reference rate (rad/s) the friction feed-forward fades out linearly: a plan's
-# ramp-in is 0.6 s long, and a step of the whole Coulomb torque at its first sample kicks.
-FRICTION_RAMP_RATE = math.radians(2.0)
+# Below this reference rate (rad/s) the friction feed-forward fades out linearly, so that it
+# does not step at a plan's first sample (a kick if the friction is overestimated). Small: the
+# gear is held by static friction until the whole Coulomb torque is there, and while the
+# feed-forward fades in the integrator winds up against it and throws the vehicle ahead at
+# the breakaway (2 deg/s, 1.3 s of a 1.5 deg/s^2 plan, gave 1.4 deg of overshoot offline).
+FRICTION_RAMP_RATE = math.radians(0.5)
 
 
 class AdaptiveIntegralSdreController(IntegralSdreController):
@@ -42,7 +50,7 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
                  integral_gain: float, *, push_n: float, weight_n: float,
                  friction_compensation: bool = True, gravity_compensation: bool = False,
                  compensated_weights: tuple[float, float, float, float] | None = None,
-                 **kwargs: object) -> None:
+                 stiction_integrator: bool = False, **kwargs: object) -> None:
         """q11, q22, r, integral_gain: the configured (fallback) law. `push_n`: the contact
         push toward the pipe (N), `weight_n`: m g configured (N), for the normal force
         N(phi) = push + W cos(phi) of the friction model. `compensated_weights`: (q11, q22,
@@ -60,6 +68,13 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         self.model = PlantParameters(plant.inertia, plant.gravity_moment, 0.0, 0.0, 0.0)
         self._ref_rate = 0.0
         self.last_compensation = 0.0  # N m, logged
+        # Stiction-aware integrator: while the gear is stuck ahead of the reference (set
+        # from outside, `gear_stuck`), the integrator holds. Static friction holds the
+        # vehicle there until the reference comes by; integrating the error meanwhile only
+        # unwinds the torque the next breakaway needs (stick-slip with the tuned K_I).
+        self.stiction_integrator = stiction_integrator
+        self.gear_stuck = False
+        self._was_at_rest = True  # the reference's rate was 0 at the last step
 
     def set_model(self, model: PlantParameters | Estimate) -> None:
         """Fly with these parameters from the next sample (an Estimate: its `used` ones).
@@ -87,6 +102,17 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             self.gravity_compensation = compensate
             self.q11, self.q22, self.r, self.integral_gain = self._weights[compensate]
             self._switch_pending = True  # re-set the integrator at the next sample's state
+
+    @property
+    def reference_rate(self) -> float:
+        """rad/s: the reference's rate at the last step."""
+        return self._ref_rate
+
+    def rebase(self) -> None:
+        """The feed-forward's model changed under a running integrator (a friction measured
+        at the breakaway): re-set the integrator at the next sample so that the torque
+        continues; what it had built up against the stiction is now the feed-forward."""
+        self._switch_pending = True
 
     def pd_gains(self, phi: float) -> tuple[float, float]:
         g = self.plant.input_gain
@@ -120,7 +146,23 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         # depend on it (unlike sdc_seen_by_feedback).
         self.gravity_feedforward = self.friction_compensation or self.gravity_compensation
         self.last_compensation = self.feedforward(phi)
+        starting = self.stiction_integrator and self._ref_rate != 0.0 and self._was_at_rest
+        self._was_at_rest = self._ref_rate == 0.0
+        if starting:
+            # A plan leaves from rest: what the integrator held there is whatever static
+            # friction took (anything within +-k N), not a load, and added to the friction
+            # feed-forward it broke the gear free early or late. Start from the model's
+            # holding torque instead; the feed-forward brings the breakaway's.
+            self._switch_pending = False
+            self.reset(phi, phi_dot, phi_ref, phi_ref_dot,
+                       -self.plant.gravity_sign * self.model.gravity_moment
+                       * math.sin(phi + self.model.com_offset_rad))
         if self._switch_pending:
             self._switch_pending = False
             self.reset(phi, phi_dot, phi_ref, phi_ref_dot, self.last_torque)
-        return super().step(phi, phi_dot, phi_ref, phi_ref_dot, dt, torque_limit)
+        held = self.integral
+        torque = super().step(phi, phi_dot, phi_ref, phi_ref_dot, dt, torque_limit)
+        if self.stiction_integrator and self.gear_stuck \
+                and (phi - phi_ref) * self._ref_rate > 0.0:
+            self.integral = held  # stuck ahead: wait for the reference, keep the push
+        return torque
