@@ -50,6 +50,13 @@ class Harness:
         self.sysid = sysid
         wait_for(lambda: self.node.sysid == sysid)
 
+    def wait_static(self, seconds: float = 0.7) -> None:
+        """Until the node has seen `seconds` more of the (static) fake autopilot's samples.
+        The static guard counts autopilot time, which a loaded host slows: a wall-clock
+        sleep could send the command before the guard is satisfied."""
+        start = self.ap.boot_ms / 1000.0
+        wait_for(lambda: self.node.tel.t >= start + seconds, timeout=30.0)
+
     def close(self) -> None:
         self.node.stop()
         self.thread.join(5)
@@ -97,7 +104,7 @@ def test_commands_obeyed_only_from_the_gcs_sysid(harness: Harness) -> None:
 
 def test_entry_streams_valid_frames(harness: Harness) -> None:
     gcs = Gcs(harness.gcs_port)
-    time.sleep(0.7)  # static for the guard
+    harness.wait_static()
     harness.ap.roll = 0.05
     ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 2)
     assert ack is not None and ack.result == 0, texts
@@ -129,7 +136,7 @@ def test_glitched_attitude_never_moves_the_turn(harness: Harness) -> None:
     # The finding: roll 0 -> 2.0 -> -2.2 -> 0 rad left the frames carrying phi = 2 pi
     # and saturated outputs while the vehicle was level.
     gcs = Gcs(harness.gcs_port)
-    time.sleep(0.7)  # static for the guard
+    harness.wait_static()
     ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 2)
     assert ack is not None and ack.result == 0, texts
     wait_for(lambda: len(harness.ap.frames) > 20)
@@ -228,7 +235,7 @@ def test_sample_age_and_compute_reported(harness: Harness) -> None:
 
 def test_entry_is_refused_with_a_v2_autopilot(harness: Harness) -> None:
     harness.ap.contract = 0  # a v1/v2 firmware leaves the echo's controls[7] at 0
-    time.sleep(0.7)  # an echo heard, static for the guard
+    harness.wait_static()  # an echo heard, static for the guard
     gcs = Gcs(harness.gcs_port)
     ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 2)
     assert ack is not None and ack.result == 2, texts  # DENIED

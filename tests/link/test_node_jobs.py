@@ -48,11 +48,11 @@ def _started(tmp: Path, camera_answers: bool = True, **payload: object) -> tuple
                 vehicle="tuned")  # the paper's tracking bound does not fit the example
     h.ap.camera_answers = camera_answers
     gcs = Gcs(h.gcs_port)
-    time.sleep(0.7)  # static for the guard
+    h.wait_static()
     ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_DO_SET_MODE, 1, 2)
     assert ack is not None and ack.result == 0, texts
     wait_for(lambda: h.node.machine.state is State.I, timeout=10.0)
-    time.sleep(0.7)
+    h.wait_static()  # the job start's plan guards: static again after the ramp
     ack, texts = gcs.command((7, COMPANION_COMPID), MAV_CMD_JOB_START)
     assert ack is not None and ack.result == 0, texts
     return h, gcs
