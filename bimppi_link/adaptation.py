@@ -42,7 +42,7 @@ def nominal_parameters(cfg: Config) -> PlantParameters:
 def estimator_settings(cfg: Config) -> EstimatorSettings:
     a = cfg.adaptive
     return EstimatorSettings(forgetting=a.forgetting, motor_lag_s=a.motor_lag_s,
-                             min_gravity_arc_rad=math.radians(a.min_gravity_arc_deg))
+                             min_gravity_excitation=a.min_gravity_excitation)
 
 
 def _or(value: float | None, default: float) -> float:
@@ -151,6 +151,7 @@ class Adaptation:
                     "used_viscous_nm_s_rad": u.viscous_nm_s_rad,
                     "used_friction_arm_m": u.friction_arm_m,
                     "est_samples": e.samples, "est_rejected": e.rejected,
+                    "est_excitation": e.excitation,
                     "gravity_compensation": self.controller.gravity_compensation,
                     "compensation_nm": self.controller.last_compensation})
         return rec
@@ -174,5 +175,6 @@ class Adaptation:
         return (f"m g r {u.gravity_moment:.3f} N m, CoM offset "
                 f"{math.degrees(u.com_offset_rad):+.1f} deg, friction arm "
                 f"{u.friction_arm_m * 1000:.1f} mm, viscous {u.viscous_nm_s_rad:.3f} N m s/rad; "
-                f"trusted {trusted or 'none'}; {law}; {e.samples} samples used, "
+                f"trusted {trusted or 'none'} (excitation {e.excitation:.1e}); {law}; "
+                f"{e.samples} samples used, "
                 f"{e.rejected} refused")

@@ -164,9 +164,12 @@ class AdaptiveConfig:
                                         "fallback)")
     forgetting: float = field(0.998, check=in_range(0.9, 1.0, open_low=True),
                               doc="RLS forgetting factor per sample (memory dt / (1 - it))")
-    min_gravity_arc_deg: float = field(0.0, check=in_range(0.0, 360.0),
-                                       doc="deg: the gravity estimate is trusted only once "
-                                           "the samples used span this arc (0: no check)")
+    min_gravity_excitation: float = field(0.0, check=in_range(0.0, 1.0),
+                                          doc="the gravity estimate is trusted only while the "
+                                              "least eigenvalue of the correlation form of "
+                                              "the Gram matrix of its and the Coulomb "
+                                              "friction's regressors is at least this (1: "
+                                              "orthogonal, 0: aliased; 0 here: no check)")
     motor_lag_s: float = field(0.03, check=in_range(0.0, 0.5),
                                doc="s, the motor lag the estimator applies to the torque")
     gravity_compensation: bool = field(False, doc="cancel the estimated gravity torque "

@@ -33,7 +33,19 @@ late). RLS with exponential forgetting on the filtered regression, with three gu
   estimate is projected into configured bounds;
 - each parameter is trusted only when its standard deviation (from the covariance and the
   residual variance) is small relative to its size and enough samples have been used.
-  Untrusted parameters fall back to the configured (nominal) value.
+  Untrusted parameters fall back to the configured (nominal) value;
+- the gravity terms also need the data themselves to tell them from the Coulomb friction:
+  the covariance leans on the prior, and where the samples cannot separate Gc cos(phi) from
+  k (P + W cos phi) (a short arc: cos(phi) nearly constant) the prior's k decides Gc, and
+  the centre of mass comes out degrees off while its standard deviation looks small. So
+  the forgetting-weighted Gram matrix of the regressors of Gs, Gc and k is kept beside the
+  covariance (no prior in it), and Gs, Gc are trusted only while the smallest eigenvalue
+  of its correlation form (the Gram matrix scaled to a unit diagonal: 1 for orthogonal
+  columns, 0 for collinear ones, whatever the units or the number of samples) is at least
+  `min_gravity_excitation`. At 6 deg/s with a 10 s memory it passes 1e-3 after about 74
+  deg of turn from the top, 53 deg from the side and 31 deg from the bottom (there the
+  normal force varies most), and a turn back over an arc separates the friction (its sign
+  changes) from the gravity.
 
 Pure: no I/O, no clock; one instance per loop; `update` costs a 5x5 rank-one update.
 """
@@ -47,6 +59,8 @@ from typing import NamedTuple
 import numpy as np
 
 PARAMETERS = ("J", "Gs", "Gc", "b", "k")
+# The regressors that alias over a short arc: Gs sin, Gc cos and k (P + W cos) (indices).
+ALIASING = np.array([1, 2, 4])
 
 
 @dataclass(frozen=True)
@@ -104,10 +118,11 @@ class EstimatorSettings:
     min_rate_rad_s: float = math.radians(1.0)
     # For this long (s) after a stick the filters still carry it: not used either.
     settle_after_stick_s: float = 0.25
-    # Excitation of the gravity terms: Gc (the centre of mass's offset) is trusted only once
-    # the samples used span this arc (rad; 0: no such check). Over a short arc cos(phi) is
-    # nearly constant and Gc cos(phi) cannot be told from the Coulomb term k (P + W cos phi).
-    min_gravity_arc_rad: float = 0.0
+    # Excitation of the gravity terms (module docstring): the least eigenvalue of the
+    # correlation form of the Gram matrix of the Gs, Gc and k regressors below which the
+    # gravity is not trusted (0: no such check). Over a short arc cos(phi) is nearly
+    # constant and Gc cos(phi) cannot be told from the Coulomb term k (P + W cos phi).
+    min_gravity_excitation: float = 0.0
 
 
 class Estimate(NamedTuple):
@@ -119,6 +134,7 @@ class Estimate(NamedTuple):
     used: PlantParameters  # trusted parameters, nominal ones for the others
     samples: int  # samples used
     rejected: int  # samples skipped (non-finite, saturated, bad dt)
+    excitation: float  # least eigenvalue of the aliasing regressors' correlation, [0, 1]
 
 
 class RlsEstimator:
@@ -156,7 +172,8 @@ class RlsEstimator:
         self._torque_lagged: float | None = None
         self._filt: np.ndarray | None = None  # filtered [phi_dot, tau, sin, cos, phi_dot, sgn N]
         self._moving_s = 0.0  # s since the rate last was below min_rate
-        self._arc = (math.inf, -math.inf)  # (lowest, highest) phi of the samples used
+        # Forgetting-weighted Gram matrix of the ALIASING regressors (the data, no prior).
+        self.gram = np.zeros((len(ALIASING), len(ALIASING)))
         self.friction_seed: float | None = None  # k measured at a breakaway (m)
 
     def seed_friction(self, arm_m: float) -> None:
@@ -214,17 +231,13 @@ class RlsEstimator:
             return False  # no information the model can use (static friction)
         y = float(self._filt[1])  # H applied to tau
         x = np.array([acc, *self._filt[2:]]) * self._scale  # for the normalised parameters
-        used = self._rls(x, y)
-        if used:
-            lo, hi = self._arc
-            self._arc = (min(lo, phi), max(hi, phi))
-        return used
+        return self._rls(x, y)
 
     @property
-    def arc_rad(self) -> float:
-        """rad: the arc the samples used since the reset span (0 before any)."""
-        lo, hi = self._arc
-        return max(hi - lo, 0.0)
+    def excitation(self) -> float:
+        """The least eigenvalue of the Gram matrix of the Gs, Gc, k regressors scaled to a
+        unit diagonal: 0 (collinear, or a column never excited) to 1 (orthogonal)."""
+        return gram_excitation(self.gram)
 
     def _rls(self, x: np.ndarray, y: float) -> bool:
         s = self.settings
@@ -237,6 +250,8 @@ class RlsEstimator:
             return False
         gain = px / denom
         self.theta = self.theta + gain * err
+        xa = x[ALIASING]
+        self.gram = lam * self.gram + np.outer(xa, xa)  # the same memory as the estimate
         p = (self.p - np.outer(gain, px)) / lam
         p = 0.5 * (p + p.T)
         trace = float(np.trace(p))
@@ -278,8 +293,9 @@ class RlsEstimator:
                         for sd, sc in zip(std, scales, strict=True))
         if not s.estimate_inertia:
             trusted = (False, *trusted[1:])
-        if self.arc_rad < s.min_gravity_arc_rad:
-            trusted = (trusted[0], trusted[1], False, *trusted[3:])
+        excitation = self.excitation
+        if excitation < s.min_gravity_excitation:
+            trusted = (trusted[0], False, False, *trusted[3:])
         th0 = self.nominal.as_theta()
         # gs and gc only make sense together (magnitude and offset of one torque).
         both_g = trusted[1] and trusted[2]
@@ -291,4 +307,19 @@ class RlsEstimator:
         return Estimate(tuple(float(v) for v in theta),  # type: ignore[arg-type]
                         tuple(float(v) for v in std),  # type: ignore[arg-type]
                         trusted,  # type: ignore[arg-type]
-                        PlantParameters.from_theta(used), self.samples, self.rejected)
+                        PlantParameters.from_theta(used), self.samples, self.rejected,
+                        excitation)
+
+
+def gram_excitation(gram: np.ndarray) -> float:
+    """The least eigenvalue of `gram` scaled to a unit diagonal, D^-1/2 G D^-1/2 (D its
+    diagonal): 1 for orthogonal regressors, 0 for collinear ones or an empty column. Scale
+    free: neither the regressors' units nor the number of samples change it."""
+    d = np.diag(gram)
+    if not np.all(np.isfinite(gram)) or np.any(d <= 0.0):
+        return 0.0
+    inv = 1.0 / np.sqrt(d)
+    corr = gram * np.outer(inv, inv)
+    if not np.all(np.isfinite(corr)):  # a column excited at the edge of float range
+        return 0.0
+    return float(min(max(np.linalg.eigvalsh(0.5 * (corr + corr.T))[0], 0.0), 1.0))

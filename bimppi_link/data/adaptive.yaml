@@ -7,7 +7,7 @@ extends: tuned
 
 adaptive:
   online: true                 # the companion runs the estimator and this controller
-  min_gravity_arc_deg: 90.0    # trust the gravity terms only after a quarter turn of data
+  min_gravity_excitation: 1.0e-3  # gravity trusted once the data tell it from friction
   friction_compensation: true
   breakaway_friction: true     # measure k when the gear breaks free at a plan's start
   stiction_integrator: true    # hold the integrator while stuck ahead of the reference

@@ -29,7 +29,8 @@ def test_the_companion_identifies_the_payload_and_reports_it(tmp_path: Path) -> 
         assert gcs.wait(lambda x: x.named.get(EstimateValue.GRAVITY) == 0.0, 1.0)
         ok, why = s.start_plan(0, 6.0)
         assert ok, why
-        # A quarter turn of data (adaptive.min_gravity_arc_deg) and a little more.
+        # Past where the data separate gravity from friction (adaptive.min_gravity_excitation,
+        # about 74 deg from the top) and a little more.
         assert gcs.wait(lambda x: x.named.get(CompanionValue.PHI, 0.0) > math.radians(110.0),
                         s.wall(60))
         named: dict[str, float] = {}
