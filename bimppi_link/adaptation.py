@@ -6,20 +6,24 @@
     adaptation.update(phi, phi_dot, out, dt)          # rad (unwrapped), rad/s, -, s
     record = adaptation.log_record()                  # flat dict of floats/bools to log
 
-Pure, no I/O, no clock: the caller passes dt. The estimate persists across plans (warm start
-on the same pipe); `reset()` forgets it (a new pipe, a payload change). Importing this module
+Pure, no I/O, no clock: the caller passes dt. The estimate persists across plans and entries
+into I (warm start on the same pipe); `learned()` and `keep()` carry it across a restart
+(learned.py); `reset()` forgets it (a new pipe, a payload change). Importing this module
 does not load the simulator.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Any
 
 from .breakaway import Breakaway, BreakawaySettings
 from .config import Config
 from .control.adaptive import AdaptiveIntegralSdreController
 from .delay import DelayPredictor
 from .identify import PARAMETERS, Estimate, EstimatorSettings, PlantParameters, RlsEstimator
+from .learned import LearnedEstimate, difference, plain
 from .pipeline import InspectionOutput
 from .plant import PipeRotation
 from .protocol import EstimateValue
@@ -43,6 +47,16 @@ def estimator_settings(cfg: Config) -> EstimatorSettings:
     a = cfg.adaptive
     return EstimatorSettings(forgetting=a.forgetting, motor_lag_s=a.motor_lag_s,
                              min_gravity_excitation=a.min_gravity_excitation)
+
+
+def learned_under(cfg: Config) -> dict[str, Any]:
+    """What an estimate learned with `cfg` depends on (learned.py): the vehicle (its pipe
+    geometry with it), the contact push, the estimator's prior and settings. Not the
+    controller's weights: they do not change what the load is."""
+    return plain({"vehicle": dataclasses.asdict(cfg.vehicle),
+                  "contact_margin": cfg.inspection.contact_margin,
+                  "prior": dataclasses.asdict(nominal_parameters(cfg)),
+                  "estimator": dataclasses.asdict(estimator_settings(cfg))})
 
 
 def _or(value: float | None, default: float) -> float:
@@ -77,6 +91,7 @@ class Adaptation:
         self.estimate: Estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
         self.weight_n = cfg.vehicle.weight_n
+        self.under = learned_under(cfg)
         # The loop's delay predictor, if any (the loop sets it): it is handed the friction
         # flown with, so that a gear held by static friction is not predicted moving.
         self.predictor: DelayPredictor | None = None
@@ -128,6 +143,33 @@ class Adaptation:
         if self.breakaway is not None:
             self.breakaway.reset()
 
+    def learned(self) -> LearnedEstimate | None:
+        """What to keep across a restart; None while nothing is learned."""
+        est = self.estimator
+        if est.samples == 0 and est.friction_seed is None:
+            return None
+        return LearnedEstimate(est.state(), self.under)
+
+    def keep(self, saved: LearnedEstimate) -> str | None:
+        """Continue from `saved` (a previous run's learned()) if it was learned under this
+        configuration: None when kept, else why it is discarded (the estimate is then the
+        configured model, as after reset)."""
+        changed = difference(plain(saved.under), self.under)
+        if changed is not None:
+            self.reset()
+            return f"learned under another configuration ({changed})"
+        try:
+            self.estimator.restore(saved.state)
+        except ValueError as exc:
+            self.reset()
+            return f"not an estimate of this estimator ({exc})"
+        self._rescheduled()
+        return None
+
+    def _rescheduled(self) -> None:
+        self.estimate = self.estimator.estimate()
+        self.controller.set_model(self.estimate)
+
     def reset(self) -> None:
         """Forget the estimate (new pipe or payload): back to the configured law."""
         self.estimator.reset()
@@ -135,8 +177,7 @@ class Adaptation:
             self.breakaway.reset()
         if self.predictor is not None:
             self.predictor.coulomb_nm = 0.0  # until the next sample says on what
-        self.estimate = self.estimator.estimate()
-        self.controller.set_model(self.estimate)
+        self._rescheduled()
 
     def log_record(self) -> dict[str, float | bool | int]:
         """Flat record for the log and the ground station (names are stable)."""

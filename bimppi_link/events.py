@@ -54,6 +54,7 @@ class Guard(StrEnum):
     HOLD = "hold"  # a stop the controller cannot hold against gravity
     JOB = "job"  # no job loaded, a job runs (a load is refused while it does), bad control
     PIPE = "pipe"  # the job's pipe does not fit the vehicle (its gear height)
+    ESTIMATE = "estimate"  # the configuration identifies nothing on line: nothing to reset
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,5 +218,10 @@ class Escalated:
     escalation: Escalation
 
 
+@dataclass(frozen=True, slots=True)
+class PersistEstimate:
+    """The learned estimate was reset: rewrite the resume file (learned.py)."""
+
+
 LoopEvent = MachineEvent | AutopilotRebooted | AngleReanchored | SampleRefused \
-    | SamplesValidAgain | Escalated
+    | SamplesValidAgain | Escalated | PersistEstimate

@@ -125,6 +125,47 @@ class EstimatorSettings:
     min_gravity_excitation: float = 0.0
 
 
+@dataclass(frozen=True)
+class EstimatorState:
+    """What an RlsEstimator has learned, in its normalised units (meaningful only for an
+    estimator with the same nominal parameters and settings): kept across entries into I
+    and, in the resume file, across restarts of the companion (learned.py)."""
+
+    theta: tuple[float, ...]  # the estimate, PARAMETERS order
+    covariance: tuple[tuple[float, ...], ...]  # P, 5 x 5
+    residual_var: float
+    gram: tuple[tuple[float, ...], ...]  # the ALIASING regressors' Gram matrix, 3 x 3
+    samples: int
+    friction_seed: float | None  # m, a friction arm measured at a breakaway
+
+    def check(self) -> None:
+        """ValueError naming the first field that no estimator could have produced."""
+        n, m = len(PARAMETERS), len(ALIASING)
+        for name, value, shape in (("theta", self.theta, (n,)),
+                                   ("covariance", self.covariance, (n, n)),
+                                   ("gram", self.gram, (m, m))):
+            try:
+                a = np.array(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}: must be numbers, got {value!r}") from None
+            if a.shape != shape:
+                raise ValueError(f"{name}: must be {' x '.join(map(str, shape))}, "
+                                 f"got shape {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+            if a.ndim == 2 and (not np.allclose(a, a.T, rtol=1e-9, atol=1e-12)
+                                or np.linalg.eigvalsh(0.5 * (a + a.T))[0] < -1e-9):
+                raise ValueError(f"{name}: must be symmetric positive semi-definite")
+        if not (math.isfinite(self.residual_var) and self.residual_var > 0.0):
+            raise ValueError(f"residual_var: must be finite and > 0, got {self.residual_var!r}")
+        if isinstance(self.samples, bool) or not isinstance(self.samples, int) \
+                or self.samples < 0:
+            raise ValueError(f"samples: must be an integer >= 0, got {self.samples!r}")
+        seed = self.friction_seed
+        if seed is not None and not (math.isfinite(seed) and seed >= 0.0):
+            raise ValueError(f"friction_seed: must be null or a finite arm >= 0 m, got {seed!r}")
+
+
 class Estimate(NamedTuple):
     """What the estimator believes now; `used` = the parameters to fly with."""
 
@@ -184,6 +225,33 @@ class RlsEstimator:
         arm = min(max(arm_m, 0.0), self.settings.max_friction_arm_m)
         self.friction_seed = arm
         self.theta[4] = arm / self._scale[4]
+
+    def state(self) -> EstimatorState:
+        """What it has learned (restore() takes it back)."""
+        return EstimatorState(tuple(float(v) for v in self.theta),
+                              tuple(tuple(float(v) for v in row) for row in self.p),
+                              float(self._residual_var),
+                              tuple(tuple(float(v) for v in row) for row in self.gram),
+                              self.samples, self.friction_seed)
+
+    def restore(self, state: EstimatorState) -> None:
+        """Continue from `state` (state() of an estimator built alike): ValueError if it is
+        not one (state.check), and nothing changes then. The filters start again."""
+        state.check()
+        self.reset()
+        self.theta = np.array(state.theta, dtype=float)
+        self.p = np.array(state.covariance, dtype=float)
+        if not self.settings.estimate_inertia:
+            self.p[0, :] = self.p[:, 0] = 0.0
+        trace = float(np.trace(self.p))
+        if trace > self.settings.max_trace:
+            self.p *= self.settings.max_trace / trace
+        self._residual_var = state.residual_var
+        self.gram = np.array(state.gram, dtype=float)
+        self.samples = state.samples
+        self.friction_seed = None if state.friction_seed is None \
+            else min(state.friction_seed, self.settings.max_friction_arm_m)
+        self._project()  # within this estimator's bounds, whatever the file said
 
     def restart_filters(self) -> None:
         """Keep the estimate, drop the filter and motor-model states: the torques the

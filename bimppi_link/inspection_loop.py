@@ -38,6 +38,7 @@ from .events import (
     Escalated,
     Guard,
     LoopEvent,
+    PersistEstimate,
     ResetController,
     SampleRefused,
     SamplesValidAgain,
@@ -49,6 +50,7 @@ from .job import JobFile
 from .job_plan import JobRefusedError, check_job, check_moves, hold_limit, model_for_pipe
 from .job_plan import Step as JobStep
 from .job_runner import ACTIVE, JobRunner
+from .learned import LearnedEstimate
 from .modes import SUPERVISED_STATES, ModeManager, Setpoint, State, Telemetry, params_from
 from .pipeline import InspectionOutput, InspectionPipeline
 from .plans import Plan
@@ -58,12 +60,14 @@ from .protocol import (
     CONTROL_SLOT_PHI_REF,
     CONTROL_SLOT_TORQUE,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_ESTIMATE_RESET,
     MAV_CMD_JOB_CONTROL,
     MAV_CMD_JOB_START,
     MAV_CMD_PLAN_ABORT,
     MAV_CMD_PLAN_GOTO,
     MAV_CMD_PLAN_START,
     MAV_RESULT_ACCEPTED,
+    MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     PWM_HALF_RANGE,
     RC_VALID_MAX,
@@ -150,6 +154,9 @@ class ResumeState:
     streaming: bool
     plan: Plan | None
     job: SavedJob | None = None
+    # What the on-line identification learned, with the configuration it was learned
+    # under: kept across restarts however old the file (learned.py).
+    estimate: LearnedEstimate | None = None
 
 
 class InspectionLoop:
@@ -424,11 +431,34 @@ class InspectionLoop:
             decision = machine.request_job_start(tel)
         elif command == MAV_CMD_JOB_CONTROL:
             decision = machine.request_job_control(p1, tel)
+        elif command == MAV_CMD_ESTIMATE_RESET:
+            return self._reset_estimate()
         else:
             return None, []
         if decision.accepted:
             self.supervisor.clear()  # the operator's command starts a new episode
         return decision, self._collect([])
+
+    def _reset_estimate(self) -> tuple[Decision, list[LoopEvent]]:
+        """MAV_CMD_ESTIMATE_RESET: forget the learned load (the payload or the pipe changed);
+        refused while a plan or a job flies with it."""
+        adaptation, state = self.adaptation, self.machine.state
+        if adaptation is None:
+            return deny(Guard.ESTIMATE, "this configuration does not identify the load on "
+                                        "line (adaptive.online): nothing to reset"), []
+        if state in (State.PLAN, State.JOB):
+            what = "a plan" if state is State.PLAN else "a job"
+            return deny(Guard.PLAN if state is State.PLAN else Guard.JOB,
+                        f"{what} flies with the estimate; a reset now would change the "
+                        "law in the middle of it: abort it or let it end, then reset"), []
+        adaptation.reset()
+        u = adaptation.estimate.used
+        return Decision(MAV_RESULT_ACCEPTED), [
+            Say(MAV_SEVERITY_INFO, f"ESTIMATE: reset: the configured model (m g r "
+                                   f"{u.gravity_moment:.3f} N m, friction arm "
+                                   f"{u.friction_arm_m * 1000:.1f} mm) until the load is "
+                                   "learned again"),
+            PersistEstimate()]
 
     # --- jobs ------------------------------------------------------------------------------
     def load_job(self, job: JobFile) -> Decision:
@@ -481,10 +511,13 @@ class InspectionLoop:
 
     # --- resume after a companion restart -----------------------------------------------
     def resume_from(self, saved: ResumeState | None) -> None:
-        """The state a previous run of the companion left (None: none, or too old). A saved
-        job is restored at once (loaded, or paused when it was running: an adopt of the
-        vehicle in INSPECT continues it)."""
+        """The state a previous run of the companion left (None: none; a file too old for a
+        takeover carries only the estimate). A saved job is restored at once (loaded, or
+        paused when it was running: an adopt of the vehicle in INSPECT continues it). A
+        saved estimate is kept if it was learned under this configuration (learned.py)."""
         self._saved = saved
+        if saved is not None and saved.estimate is not None and self.adaptation is not None:
+            self._keep_estimate(saved.estimate)
         if saved is None or saved.job is None:
             return
         sj = saved.job
@@ -500,6 +533,14 @@ class InspectionLoop:
         self.machine.job = runner
         self._job_running_saved = sj.state is JobState.RUNNING
 
+    def _keep_estimate(self, saved: LearnedEstimate) -> None:
+        assert self.adaptation is not None
+        discarded = self.adaptation.keep(saved)
+        text = f"ESTIMATE: the saved estimate is discarded: {discarded}" if discarded \
+            else f"ESTIMATE: kept from the last run: {self.adaptation.describe()}"
+        self.machine.events.append(Say(MAV_SEVERITY_WARNING if discarded
+                                       else MAV_SEVERITY_INFO, text))
+
     def resume_state(self, plan: Plan | None = None, keep_plan: bool = True) -> ResumeState:
         """What to persist now: the running plan (keep_plan), or `plan`; the job."""
         m = self.machine
@@ -511,8 +552,9 @@ class InspectionLoop:
         if runner is not None and runner.state in (JobState.LOADED, *ACTIVE):
             job = SavedJob(runner.job, tuple(runner.done), runner.state, runner.why,
                            runner.swept(self.tel.t))
+        estimate = None if self.adaptation is None else self.adaptation.learned()
         return ResumeState(self.sysid, self.last_boot_ms, phi if math.isfinite(phi) else None,
-                           m.streaming, plan, job)
+                           m.streaming, plan, job, estimate)
 
     def _prepare_adopt(self, boot_ms: int) -> None:
         """First sample with the autopilot found in INSPECT: resume from the saved state if
@@ -569,9 +611,7 @@ class InspectionLoop:
             pipeline.predictor.reset(torque)
         pipeline.controller.reset(tel.phi, tel.phi_dot, sp.ref, sp.ref_dot, torque)
         if self.adaptation is not None:
-            # An entry may be onto another pipe or with another payload: start from the
-            # configured model. After a HOLD or a restart the load is the same one.
-            if start is StartTorque.ZERO:
-                self.adaptation.reset()
-            else:
-                self.adaptation.resync()
+            # The load is kept across a HOLD, a restart and an entry into I (usually the
+            # same pipe and payload, as ArduPilot keeps MOT_THST_HOVER across flights); a
+            # payload or pipe change is the operator's reset (MAV_CMD_ESTIMATE_RESET).
+            self.adaptation.resync()

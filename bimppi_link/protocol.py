@@ -304,6 +304,10 @@ GOTO_SHORTEST = 0
 # one MISSION_ITEM_INT per fact, frame MAV_FRAME_MISSION, to (S, COMPANION_COMPID).
 MAV_CMD_JOB_START = 31013  # MAV_CMD_USER_4: fly the loaded job (no params)
 MAV_CMD_JOB_CONTROL = 31014  # MAV_CMD_USER_5: param1 a JobControl
+# The next number after the user commands (common.xml names 31010..31014 only; 31015 is
+# assigned in neither common.xml nor ardupilotmega.xml): forget what the on-line
+# identification learned (a payload or pipe change). No params. (docs/contract.md)
+MAV_CMD_ESTIMATE_RESET = 31015
 
 
 class JobControl(IntEnum):

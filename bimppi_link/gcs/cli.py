@@ -14,6 +14,7 @@ from typing import Any
 
 from ..protocol import DEFAULT_GCS_SYSID, INSPECTION_PLANS, PLAN_NAMES
 from .commands import (
+    ESTIMATE_ACTIONS,
     JOB_ACTIONS,
     ArgumentError,
     Command,
@@ -21,6 +22,7 @@ from .commands import (
     abort_command,
     arm_command,
     disarm_command,
+    estimate_command,
     goto_command,
     home_command,
     job_command,
@@ -169,6 +171,13 @@ def register(subparsers: Any) -> None:
                     help="listen this long before printing (default %(default)s)")
     js.set_defaults(func=cmd_job_status)
 
+    e = sub.add_parser("estimate", help="the on-line identification's learned load: reset "
+                                        "(after a payload or pipe change; docs/gcs.md)")
+    e.add_argument("estimate_action", choices=ESTIMATE_ACTIONS, metavar="reset")
+    _connection_options(e)
+    _ack_options(e)
+    e.set_defaults(func=cmd_estimate)
+
     w = sub.add_parser("watch", help="live roll vs reference (plot, or terminal view)")
     _connection_options(w)
     w.add_argument("--terminal", action="store_true",
@@ -287,6 +296,10 @@ def cmd_abort(args: argparse.Namespace) -> int:
 
 def cmd_job_control(args: argparse.Namespace) -> int:
     return _send(args, lambda: job_command(args.job_action))
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    return _send(args, lambda: estimate_command(args.estimate_action))
 
 
 def cmd_job_load(args: argparse.Namespace) -> int:

@@ -19,6 +19,7 @@ from ..protocol import (
     INSPECTION_PLANS,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_ESTIMATE_RESET,
     MAV_CMD_JOB_CONTROL,
     MAV_CMD_JOB_START,
     MAV_CMD_PLAN_ABORT,
@@ -235,6 +236,18 @@ def job_command(action: str) -> Command:
     return Command(f"job {word}", MAV_CMD_JOB_CONTROL, _params(int(control)))
 
 
+ESTIMATE_ACTIONS = ("reset",)
+
+
+def estimate_command(action: str) -> Command:
+    """`estimate reset`: the companion forgets the load it learned (a payload or pipe
+    change) and flies the configured model until it has learned the new one."""
+    if action.strip().lower() != "reset":
+        raise ArgumentError(f"estimate: expected {'|'.join(ESTIMATE_ACTIONS)}, got "
+                            f"{action!r}")
+    return Command("estimate reset", MAV_CMD_ESTIMATE_RESET, _params())
+
+
 def _options(rest: list[str], usage: str) -> dict[str, str]:
     """`--key value` / `--key=value` pairs of the word form (MAVProxy)."""
     out: dict[str, str] = {}
@@ -256,12 +269,13 @@ def _options(rest: list[str], usage: str) -> dict[str, str]:
 def command_from_words(words: Sequence[str]) -> Command:
     """`mode I`, `inspect full --rate 6 [--direction -1]`, `goto 90 --rate 6`,
     `home top --rate 6`, `abort`, `arm [force]`, `disarm [force]`,
-    `job start|pause|resume|abort` -> Command.
+    `job start|pause|resume|abort`, `estimate reset` -> Command.
 
     The word form shared by the MAVProxy module; the CLI uses argparse and the same parsers.
     """
     if not words:
-        raise ArgumentError("expected mode, inspect, goto, home, abort, arm, disarm or job")
+        raise ArgumentError("expected mode, inspect, goto, home, abort, arm, disarm, job or "
+                            "estimate")
     verb, rest = words[0].lower(), list(words[1:])
     if verb == "mode":
         if len(rest) != 1:
@@ -275,6 +289,10 @@ def command_from_words(words: Sequence[str]) -> Command:
         if len(rest) != 1:
             raise ArgumentError(f"usage: job {'|'.join(JOB_ACTIONS)}")
         return job_command(rest[0])
+    if verb == "estimate":
+        if len(rest) != 1:
+            raise ArgumentError(f"usage: estimate {'|'.join(ESTIMATE_ACTIONS)}")
+        return estimate_command(rest[0])
     if verb in ("arm", "disarm"):
         if rest not in ([], ["force"], ["--force"]):
             raise ArgumentError(f"usage: {verb} [force]")

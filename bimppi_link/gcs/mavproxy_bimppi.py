@@ -51,7 +51,8 @@ from .tracker import AckTracker
 
 USAGE = ("usage: bimppi <status|mode N|R|I|inspect PLAN --rate DEG_S [--direction +1|-1]|"
          "goto ANGLE_DEG --rate DEG_S [--direction +1|-1|shortest]|home top|bottom --rate "
-         "DEG_S|abort|job load FILE|start|pause|resume|abort|status|arm [force]|"
+         "DEG_S|abort|job load FILE|start|pause|resume|abort|status|estimate reset|"
+         "arm [force]|"
          "disarm [force]|signing FILE|report LOG [--out DIR]|"
          "set [NAME [VALUE]]>")
 PREFIX = "bimppi:"
@@ -95,7 +96,7 @@ class BimppiModule(mp_module.MPModule):
         self.add_command("bimppi", self.cmd_bimppi, "BiMPPI ground station",
                          ["status", "mode <N|R|I>", "inspect <full|top-bottom|bottom-top>",
                           "goto", "home <top|bottom>", "abort", "arm", "disarm",
-                          "job <load|start|pause|resume|abort|status>",
+                          "job <load|start|pause|resume|abort|status>", "estimate <reset>",
                           "signing (FILENAME)",
                           "report (FILENAME)", "set (BIMPPISETTING)"])
 

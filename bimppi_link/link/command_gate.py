@@ -11,6 +11,7 @@ from typing import Any
 from ..protocol import (
     COMPANION_COMPID,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_ESTIMATE_RESET,
     MAV_CMD_JOB_CONTROL,
     MAV_CMD_JOB_START,
     MAV_CMD_PLAN_ABORT,
@@ -21,7 +22,8 @@ from . import mav, signing
 
 COMMAND_NAMES = {MAV_CMD_DO_SET_MODE: "SET_MODE", MAV_CMD_PLAN_START: "PLAN_START",
                  MAV_CMD_PLAN_ABORT: "PLAN_ABORT", MAV_CMD_PLAN_GOTO: "PLAN_GOTO",
-                 MAV_CMD_JOB_START: "JOB_START", MAV_CMD_JOB_CONTROL: "JOB_CONTROL"}
+                 MAV_CMD_JOB_START: "JOB_START", MAV_CMD_JOB_CONTROL: "JOB_CONTROL",
+                 MAV_CMD_ESTIMATE_RESET: "ESTIMATE_RESET"}
 
 
 def command_name(command: int) -> str:

@@ -31,6 +31,7 @@ from ..events import (
     CommandMode,
     Escalated,
     LoopEvent,
+    PersistEstimate,
     PersistJob,
     PersistPlan,
     SampleRefused,
@@ -512,7 +513,7 @@ class Node:
                 self._command_mode(event.mode)
             elif isinstance(event, PersistPlan):
                 self._write_state_file(self.loop.resume_state(event.plan, keep_plan=False))
-            elif isinstance(event, PersistJob):
+            elif isinstance(event, PersistJob | PersistEstimate):
                 self._write_state_file(self.loop.resume_state())
             elif isinstance(event, TriggerPayload):
                 self._send_payload(self.payload.trigger(event.stop, event.sequence,

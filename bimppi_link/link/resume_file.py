@@ -2,7 +2,9 @@
 
 The inspection loop says what to keep (`ResumeState`); this module only writes it as JSON,
 atomically, and reads it back at start, refusing a file that is unreadable, malformed or
-older than `MAX_AGE_S` (a new inspection, not a restart).
+older than `MAX_AGE_S` (a new inspection, not a restart). The learned estimate in it
+(learned.py) is read back however old the file: like a parameter, it stays until the
+configuration changes or the operator resets it.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import job as job_file
+from .. import learned
 from ..inspection_loop import ResumeState, SavedJob
 from ..plans import Plan
 from ..protocol import JobState, PlanKind
@@ -41,7 +44,8 @@ def write(path: Path | None, state: ResumeState) -> None:
                 # the job as its file's mapping: read back through job.py's own checks
                 "job": dataclasses.asdict(state.job.job), "done": list(state.job.done),
                 "state": int(state.job.state), "why": state.job.why,
-                "swept": [list(arc) for arc in state.job.swept]}}
+                "swept": [list(arc) for arc in state.job.swept]},
+            "estimate": None if state.estimate is None else learned.to_mapping(state.estimate)}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp")
@@ -60,9 +64,14 @@ def read(path: Path | None) -> ResumeState | None:
     except (OSError, ValueError) as exc:
         log.warning("ignoring unreadable %s: %s", path, exc)
         return None
+    if not isinstance(data, dict):
+        return None
+    estimate = _estimate(data.get("estimate"))
     try:
-        if not isinstance(data, dict) or time.time() - float(data.get("wall", 0)) > MAX_AGE_S:
-            return None
+        if time.time() - float(data.get("wall", 0)) > MAX_AGE_S:
+            # too old for a takeover: a new inspection, with what was learned before
+            return None if estimate is None \
+                else ResumeState(None, None, None, False, None, None, estimate)
     except (TypeError, ValueError) as exc:
         log.warning("ignoring bad state file: %s", exc)
         return None
@@ -72,7 +81,7 @@ def read(path: Path | None) -> ResumeState | None:
                        float(phi) if isinstance(phi, float | int) and not isinstance(phi, bool)
                        else None,
                        bool(data.get("streaming")), _plan(data.get("plan")),
-                       _job(data.get("job")))
+                       _job(data.get("job")), estimate)
 
 
 def _is_int(value: Any) -> bool:
@@ -107,4 +116,14 @@ def _job(j: Any) -> SavedJob | None:
                         str(j.get("why", "")), tuple((float(a), float(b)) for a, b in swept))
     except (KeyError, TypeError, ValueError, ConfigError) as exc:
         log.warning("ignoring the bad job in the state file: %s", exc)
+        return None
+
+
+def _estimate(e: Any) -> learned.LearnedEstimate | None:
+    if e is None:
+        return None
+    try:
+        return learned.from_mapping(e)
+    except ValueError as exc:
+        log.warning("ignoring the bad estimate in the state file: %s", exc)
         return None

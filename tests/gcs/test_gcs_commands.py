@@ -14,6 +14,7 @@ from bimppi_link.gcs.commands import (
     Text,
     abort_command,
     command_from_words,
+    estimate_command,
     goto_command,
     home_command,
     interpret_ack,
@@ -30,6 +31,7 @@ from bimppi_link.protocol import (
     COMPANION_COMPID,
     INSPECTION_PLANS,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_ESTIMATE_RESET,
     MAV_CMD_PLAN_ABORT,
     MAV_CMD_PLAN_GOTO,
     MAV_CMD_PLAN_START,
@@ -143,6 +145,10 @@ def test_words() -> None:
         PlanKind.FULL_PERIMETER, 6.0, 1)
     assert command_from_words(["inspect", "top-bottom", "--rate=4", "--direction", "-1"]) == \
         plan_command(PlanKind.TOP_TO_BOTTOM, 4.0, -1)
+    reset = command_from_words(["estimate", "reset"])
+    assert reset == estimate_command("reset")
+    assert (reset.command, reset.target_compid, reset.params) == (
+        MAV_CMD_ESTIMATE_RESET, COMPANION_COMPID, (0.0,) * 7)
 
 
 @pytest.mark.parametrize(("words", "match"), [
@@ -150,7 +156,8 @@ def test_words() -> None:
     (["inspect", "full"], "--rate is required"), (["inspect", "full", "--rate"], "missing"),
     (["inspect", "full", "--rate", "0"], "> 0"), (["inspect", "full", "--speed", "3"],
                                                   "unknown option"),
-    (["fly"], "unknown command"),
+    (["fly"], "unknown command"), (["estimate"], "usage: estimate reset"),
+    (["estimate", "forget"], "estimate: expected reset"),
 ])
 def test_words_refused(words: list[str], match: str) -> None:
     with pytest.raises(ArgumentError, match=match):

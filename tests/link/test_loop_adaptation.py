@@ -11,6 +11,7 @@ import pytest
 from bimppi_link import config
 from bimppi_link.adaptation import Adaptation
 from bimppi_link.control.adaptive import AdaptiveIntegralSdreController
+from bimppi_link.events import Guard, PersistEstimate, Say
 from bimppi_link.identify import PlantParameters
 from bimppi_link.inspection_loop import AttitudeSample, InspectionLoop
 from bimppi_link.link import settings as companion_settings
@@ -19,7 +20,10 @@ from bimppi_link.plant import wrap_pi
 from bimppi_link.protocol import (
     AUTOPILOT_CONTRACT_VERSION,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_ESTIMATE_RESET,
+    MAV_CMD_PLAN_ABORT,
     MAV_CMD_PLAN_START,
+    MAV_RESULT_DENIED,
     CopterMode,
     EchoState,
     EstimateValue,
@@ -43,6 +47,7 @@ class World:
         self.boot_ms, self.usec = 10_000, 1_000_000
         self.dynamic = False  # the vehicle moves only once it is pressed on in I
         self.roll_override: float | None = None
+        self.plan_errors: list[float] = []  # rad, phi - ref of the samples in I-PLAN
 
     def sample(self, n: int = 1) -> None:
         alpha = 1.0 - math.exp(-DT / MOTOR_LAG_S)
@@ -51,6 +56,8 @@ class World:
             self.usec += 5000
             roll = wrap_pi(self.phi) if self.roll_override is None else self.roll_override
             step = self.loop.attitude(AttitudeSample(self.boot_ms, roll, self.rate, self.usec))
+            if step.state is State.PLAN and step.setpoint is not None:
+                self.plan_errors.append(step.phi - step.setpoint.ref)
             if not self.dynamic:
                 continue
             applied = step.frame.torque if step.frame is not None else self.torque
@@ -73,11 +80,27 @@ class World:
         self.sample(int((ADAPTIVE.inspection.collective_ramp_s + 0.5) / DT))
         assert loop.machine.state is State.I
 
-    def full_perimeter(self, rate_deg_s: float = 6.0) -> None:
+    def full_perimeter(self, rate_deg_s: float = 6.0) -> float:
+        """Fly it; returns its max |phi - ref|, deg."""
+        self.plan_errors = []
         decision, _ = self.loop.command(MAV_CMD_PLAN_START, 0, rate_deg_s, 1, fresh=True)
         assert decision is not None and decision.accepted, decision
         while self.loop.machine.state is State.PLAN:
             self.sample(200)
+        return math.degrees(max(abs(e) for e in self.plan_errors))
+
+    def leave_i(self) -> None:
+        """Back to N on top (as after a plan), the vehicle then at rest off our frames."""
+        loop = self.loop
+        self.sample(int(0.6 / DT))
+        decision, _ = loop.command(MAV_CMD_DO_SET_MODE, 1, 0, 0, fresh=True)
+        assert decision is not None and decision.accepted, decision
+        self.sample(int((ADAPTIVE.inspection.collective_ramp_s + 0.2) / DT))
+        assert loop.machine.state is State.EXIT
+        loop.heartbeat(STAB, True)
+        self.dynamic, self.rate, self.torque = False, 0.0, 0.0
+        self.sample(10)
+        assert loop.machine.state is State.N
 
 
 def perturbed() -> TruePlant:
@@ -160,12 +183,57 @@ def test_a_hold_keeps_the_estimate_and_restarts_the_filters(
         before.samples
 
 
-def test_an_entry_starts_from_the_configured_model() -> None:
+@pytest.fixture(scope="module")
+def two_entries() -> tuple[World, Adaptation, float, float]:
+    """A perimeter, back to N, into I again and a second perimeter: (world, adaptation,
+    max |e| of the first plan, of the second), deg."""
     loop, adaptation = adapted_loop()
     world = World(loop, perturbed())
-    adaptation.estimator.samples = 10_000  # as if it had flown another pipe
     world.enter_i()
-    assert adaptation.estimate.samples < 10_000 and not any(adaptation.estimate.trusted)
+    cold = world.full_perimeter()
+    world.leave_i()
+    world.enter_i()
+    return world, adaptation, cold, world.full_perimeter()
+
+
+def test_an_entry_into_i_keeps_the_learned_load_and_flies_it_better(
+        two_entries: tuple[World, Adaptation, float, float]) -> None:
+    _, adaptation, cold, warm = two_entries
+    e = adaptation.estimate
+    assert e.trusted[1] and e.trusted[2] and adaptation.controller.gravity_compensation
+    # The second plan starts with the gravity and friction the first one learned.
+    assert warm < 0.8 * cold, (cold, warm)
+
+
+def test_the_reset_is_refused_in_a_plan_and_forgets_the_load_in_i(
+        two_entries: tuple[World, Adaptation, float, float]) -> None:
+    world, adaptation, _, _ = two_entries
+    loop = world.loop
+    learned = adaptation.estimate
+    decision, _ = loop.command(MAV_CMD_PLAN_START, 0, 6.0, 1, fresh=True)
+    assert decision is not None and decision.accepted
+    world.sample(400)
+    decision, events = loop.command(MAV_CMD_ESTIMATE_RESET, 0, 0, 0, fresh=True)
+    assert decision is not None and decision.result == MAV_RESULT_DENIED and not events
+    assert decision.guard is Guard.PLAN and "abort it or let it end" in decision.why
+    assert adaptation.estimate.samples >= learned.samples  # still learning, not reset
+    decision, _ = loop.command(MAV_CMD_PLAN_ABORT, 0, 0, 0, fresh=True)
+    assert decision is not None and decision.accepted and loop.machine.state is State.I
+    decision, events = loop.command(MAV_CMD_ESTIMATE_RESET, 0, 0, 0, fresh=True)
+    assert decision is not None and decision.accepted
+    assert any(isinstance(ev, PersistEstimate) for ev in events)
+    assert any(isinstance(ev, Say) and ev.text.startswith("ESTIMATE: reset") for ev in events)
+    e = adaptation.estimate
+    assert e.samples == 0 and not any(e.trusted) and not adaptation.controller.gravity_compensation
+    assert e.used == Adaptation(ADAPTIVE).estimate.used
+    assert loop.resume_state().estimate is None  # nothing learned: nothing to keep
+
+
+def test_the_reset_is_refused_where_nothing_is_identified() -> None:
+    loop = InspectionLoop.build(config.load("tuned"), SETTINGS)
+    decision, events = loop.command(MAV_CMD_ESTIMATE_RESET, 0, 0, 0, fresh=True)
+    assert decision is not None and decision.guard is Guard.ESTIMATE and not events
+    assert "adaptive.online" in decision.why
 
 
 def test_without_excitation_or_with_nan_samples_the_configured_law_stays() -> None:

@@ -68,3 +68,43 @@ def test_a_bad_job_in_the_file_is_ignored_and_the_rest_kept(tmp_path: Path) -> N
                 "job"):
         path.write_text(json.dumps({**data, "job": bad}))
         assert resume_file.read(path) == ResumeState(7, 1, 0.5, True, None, None), bad
+
+
+def _learned():
+    from bimppi_link import config
+    from bimppi_link.adaptation import Adaptation
+
+    cfg = config.load("adaptive")
+    adaptation = Adaptation(cfg)
+    push = cfg.inspection.contact_margin * cfg.vehicle.weight_n
+    for k in range(600):
+        phi = k * 0.0005
+        adaptation.estimator.update(phi, 0.1, -1.4 * math.sin(phi) + 0.1, push, 0.005)
+    learned = adaptation.learned()
+    assert learned is not None
+    return learned
+
+
+def test_the_learned_estimate_outlives_a_takeover(tmp_path: Path) -> None:
+    path = tmp_path / "state.json"
+    learned = _learned()
+    state = ResumeState(7, 12_345, 6.5, True, None, None, learned)
+    resume_file.write(path, state)
+    assert resume_file.read(path) == state
+    data = json.loads(path.read_text())
+    data["wall"] = time.time() - resume_file.MAX_AGE_S - 1
+    path.write_text(json.dumps(data))
+    # too old to take the inspection over, not too old for what was learned
+    assert resume_file.read(path) == ResumeState(None, None, None, False, None, None, learned)
+
+
+def test_a_bad_estimate_is_ignored_and_the_rest_read(tmp_path: Path) -> None:
+    path = tmp_path / "state.json"
+    resume_file.write(path, ResumeState(7, 12_345, 6.5, True, None, None, _learned()))
+    data = json.loads(path.read_text())
+    data["estimate"]["theta"] = [0.0, 1.0]
+    path.write_text(json.dumps(data))
+    assert resume_file.read(path) == ResumeState(7, 12_345, 6.5, True, None)
+    data["wall"] = time.time() - resume_file.MAX_AGE_S - 1
+    path.write_text(json.dumps(data))
+    assert resume_file.read(path) is None
