@@ -125,3 +125,14 @@ def test_jobs_in_real_mavproxy(tmp_path: Path) -> None:
     assert " job LOADED 0/12" in out, out  # the status line, once the values came
     assert len(jobs) == 2 and jobs[0].job == job.load(example).job
     assert received == [(MAV_CMD_JOB_START, 0), (MAV_CMD_JOB_CONTROL, JobControl.PAUSE)]
+
+
+def test_estimate_reset_in_real_mavproxy(tmp_path: Path) -> None:
+    from bimppi_link.protocol import MAV_CMD_ESTIMATE_RESET
+
+    with FakeCompanion() as fake:
+        out = run_mavproxy(fake.url, ["bimppi estimate reset"],
+                           [r"bimppi: estimate reset: ACCEPTED"], tmp_path)
+        received = [m.command for m in fake.received]
+    assert "bimppi: estimate reset: ACCEPTED" in out, out
+    assert received == [MAV_CMD_ESTIMATE_RESET]
