@@ -26,7 +26,7 @@ whereas dividing by J would spread its error over every other parameter.
 phi_dd is never differentiated from noisy samples: both sides are passed through the same
 first-order low-pass H(s) = 1 / (tf s + 1); H phi_dd is computed from the filter's own
 state. The commanded torque goes through a model of the motor lag first (the plant feels it
-late). RLS with exponential forgetting on the filtered regression, with three guards:
+late). RLS with exponential forgetting on the filtered regression, with four guards:
 
 - a bad sample (non-finite, saturated torque, dt out of range) is skipped and counted;
 - the covariance trace is bounded (no wind-up while nothing excites the loop), and the
