@@ -1,6 +1,7 @@
 """A warm plan against a cold one, end to end: the learned load kept across entries into I.
 
     python benchmarks/warm_start.py [--seeds 1 2 3] [--sitl-config FILE] [--lockstep WAIT_S]
+                                    [--out DIR]
 
 One session per seed, `bimppi demo`'s pieces (the SITL vehicle in lock-step, the companion
 with data/adaptive.yaml, the ground station), three full perimeters at 6 deg/s from the top,
@@ -11,7 +12,8 @@ each entry into I from N and back to N after it:
 3. reset: I left, `estimate reset` (MAV_CMD_ESTIMATE_RESET), I entered again: cold again,
    on the same vehicle at the same place, so 2 against 3 is the warm start alone.
 
-Prints max |e| and RMS e of each plan's I-PLAN rows (the companion's samples log), per seed.
+Prints max |e| and RMS e of each plan's I-PLAN rows (the companion's samples log), per seed,
+and when in the plan the largest error was (s from its start). `--out` keeps the logs.
 """
 
 from __future__ import annotations
@@ -62,20 +64,22 @@ def fly(s: Session, reset_first: bool) -> str:
     return ""
 
 
-def plan_errors(log_dir: Path) -> list[list[float]]:
-    """deg, phi - ref of the I-PLAN rows of the companion's samples log, one list per plan."""
-    plans: list[list[float]] = []
-    previous = ""
+def plan_errors(log_dir: Path) -> list[list[tuple[float, float]]]:
+    """(s since the plan's start, phi - ref in deg) of the I-PLAN rows of the companion's
+    samples log, one list per plan."""
+    plans: list[list[tuple[float, float]]] = []
+    previous, start = "", 0.0
     for path in sorted(log_dir.glob("samples-*.csv")):
         with path.open(encoding="utf-8") as f:
             for row in csv.DictReader(f):
-                state = row["state"]
+                state, t = row["state"], float(row["t_s"])
                 if state == "I-PLAN":
                     if previous != "I-PLAN":
                         plans.append([])
+                        start = t
                     error = float(row["error_rad"])
                     if math.isfinite(error):
-                        plans[-1].append(math.degrees(error))
+                        plans[-1].append((t - start, math.degrees(error)))
                 previous = state
     return plans
 
@@ -97,8 +101,9 @@ def run(seed: int, sitl_config: Path | None, lockstep: float, out: Path) -> dict
         s.close()
     errors = plan_errors(s.log_dir)
     result: dict[str, Any] = {"seed": seed, "problem": problem}
-    for name, e in zip(PLANS, errors, strict=False):
-        result[name] = (max(abs(x) for x in e), math.sqrt(sum(x * x for x in e) / len(e)))
+    for name, rows in zip(PLANS, errors, strict=False):
+        t_max, e_max = max(rows, key=lambda r: abs(r[1]))
+        result[name] = (abs(e_max), math.sqrt(sum(e * e for _, e in rows) / len(rows)), t_max)
     return result
 
 
@@ -108,12 +113,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sitl-config", type=Path, default=None,
                     help="the SITL vehicle (e.g. sitl/configs/payload-friction2.yaml)")
     ap.add_argument("--lockstep", type=float, default=1.0, metavar="WAIT_S")
+    ap.add_argument("--out", type=Path, default=None, help="keep the runs' logs here")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="warm-start-") as tmp:
         for seed in args.seeds:
-            r = run(seed, args.sitl_config, args.lockstep, Path(tmp) / f"seed{seed}")
-            cells = "  ".join(f"{name} {r[name][0]:.2f}/{r[name][1]:.2f} deg" if name in r
-                              else f"{name} -" for name in PLANS)
+            r = run(seed, args.sitl_config, args.lockstep,
+                    (args.out or Path(tmp)) / f"seed{seed}")
+            cells = "  ".join(f"{name} {r[name][0]:.2f}/{r[name][1]:.2f} deg (at "
+                              f"{r[name][2]:.1f} s)" if name in r else f"{name} -"
+                              for name in PLANS)
             print(f"seed {seed}: max|e|/RMS  {cells}" + (f"  ({r['problem']})"
                                                          if r["problem"] else ""))
             sys.stdout.flush()
