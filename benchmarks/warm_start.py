@@ -4,8 +4,8 @@
                                     [--out DIR]
 
 One session per seed, `bimppi demo`'s pieces (the SITL vehicle in lock-step, the companion
-with data/adaptive.yaml, the ground station), three full perimeters at 6 deg/s from the top,
-each entry into I from N and back to N after it:
+with data/adaptive.yaml and adaptive.keep_across_entries on, the ground station), three full
+perimeters at 6 deg/s from the top, each entry into I from N and back to N after it:
 
 1. cold: the companion's first plan (nothing learned);
 2. warm: I left and entered again, the estimate kept (learned.py);
@@ -88,8 +88,11 @@ def run(seed: int, sitl_config: Path | None, lockstep: float, out: Path) -> dict
     scen = out / "scenario.yaml"
     out.mkdir(parents=True, exist_ok=True)
     scen.write_text(yaml.safe_dump(three_entries_scenario(), sort_keys=False), "utf-8")
-    s = Session(out / "run", scenario=scen, seed=seed, speedup=2.0, vehicle_config="adaptive",
-                sitl_config=sitl_config, lockstep_s=lockstep)
+    vehicle = out / "warm.yaml"
+    vehicle.write_text(yaml.safe_dump({"extends": "adaptive",
+                                       "adaptive": {"keep_across_entries": True}}), "utf-8")
+    s = Session(out / "run", scenario=scen, seed=seed, speedup=2.0,
+                vehicle_config=str(vehicle), sitl_config=sitl_config, lockstep_s=lockstep)
     problem = ""
     try:
         for name in PLANS:

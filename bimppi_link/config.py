@@ -172,6 +172,11 @@ class AdaptiveConfig:
                                               "orthogonal, 0: aliased; 0 here: no check)")
     motor_lag_s: float = field(0.03, check=in_range(0.0, 0.5),
                                doc="s, the motor lag the estimator applies to the torque")
+    keep_across_entries: bool = field(False, doc="keep the learned load across entries "
+                                                 "into I (a warm start on the same pipe and "
+                                                 "payload; after a change: the operator's "
+                                                 "estimate reset); false: each entry starts "
+                                                 "from the configured model")
     gravity_compensation: bool = field(False, doc="cancel the estimated gravity torque "
                                                   "(then give weights tuned for it below)")
     q11: float | None = field(None, check=in_range(1e-6, 1e6),

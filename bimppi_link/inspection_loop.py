@@ -611,7 +611,11 @@ class InspectionLoop:
             pipeline.predictor.reset(torque)
         pipeline.controller.reset(tel.phi, tel.phi_dot, sp.ref, sp.ref_dot, torque)
         if self.adaptation is not None:
-            # The load is kept across a HOLD, a restart and an entry into I (usually the
-            # same pipe and payload, as ArduPilot keeps MOT_THST_HOVER across flights); a
-            # payload or pipe change is the operator's reset (MAV_CMD_ESTIMATE_RESET).
-            self.adaptation.resync()
+            # The load is kept across a HOLD and a restart; across an entry into I only with
+            # adaptive.keep_across_entries (usually the same pipe and payload, as ArduPilot
+            # keeps MOT_THST_HOVER across flights; a change is the operator's reset,
+            # MAV_CMD_ESTIMATE_RESET), else the entry starts from the configured model.
+            if start is StartTorque.ZERO and not self.cfg.adaptive.keep_across_entries:
+                self.adaptation.reset()
+            else:
+                self.adaptation.resync()

@@ -4,6 +4,7 @@ controller re-scheduled from it, and the estimate follows the loop's resets."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -31,6 +32,8 @@ from bimppi_link.protocol import (
 from bimppi_link.sim.perturbed import TruePlant, _step_world
 
 ADAPTIVE = config.load("adaptive")
+WARM = dataclasses.replace(ADAPTIVE, adaptive=dataclasses.replace(ADAPTIVE.adaptive,
+                                                                  keep_across_entries=True))
 SETTINGS = companion_settings.load()
 INSPECT, STAB = int(CopterMode.INSPECT), int(CopterMode.STABILIZE)
 DT = 0.005
@@ -108,8 +111,8 @@ def perturbed() -> TruePlant:
                                  friction_scale=2.0)
 
 
-def adapted_loop() -> tuple[InspectionLoop, Adaptation]:
-    loop = InspectionLoop.build(ADAPTIVE, SETTINGS)
+def adapted_loop(cfg: config.Config = ADAPTIVE) -> tuple[InspectionLoop, Adaptation]:
+    loop = InspectionLoop.build(cfg, SETTINGS)
     assert loop.adaptation is not None
     return loop, loop.adaptation
 
@@ -185,9 +188,9 @@ def test_a_hold_keeps_the_estimate_and_restarts_the_filters(
 
 @pytest.fixture(scope="module")
 def two_entries() -> tuple[World, Adaptation, float, float]:
-    """A perimeter, back to N, into I again and a second perimeter: (world, adaptation,
-    max |e| of the first plan, of the second), deg."""
-    loop, adaptation = adapted_loop()
+    """A perimeter, back to N, into I again and a second perimeter, the load kept across
+    the entry: (world, adaptation, max |e| of the first plan, of the second), deg."""
+    loop, adaptation = adapted_loop(WARM)
     world = World(loop, perturbed())
     world.enter_i()
     cold = world.full_perimeter()
@@ -203,6 +206,15 @@ def test_an_entry_into_i_keeps_the_learned_load_and_flies_it_better(
     assert e.trusted[1] and e.trusted[2] and adaptation.controller.gravity_compensation
     # The second plan starts with the gravity and friction the first one learned.
     assert warm < 0.8 * cold, (cold, warm)
+
+
+def test_by_default_an_entry_starts_from_the_configured_model() -> None:
+    assert not ADAPTIVE.adaptive.keep_across_entries
+    loop, adaptation = adapted_loop()
+    world = World(loop, perturbed())
+    adaptation.estimator.samples = 10_000  # as if it had flown before
+    world.enter_i()
+    assert adaptation.estimate.samples < 10_000 and not any(adaptation.estimate.trusted)
 
 
 def test_the_reset_is_refused_in_a_plan_and_forgets_the_load_in_i(
