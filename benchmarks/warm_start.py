@@ -4,7 +4,7 @@
                                     [--out DIR]
 
 One session per seed, `bimppi demo`'s pieces (the SITL vehicle in lock-step, the companion
-with data/adaptive.yaml and adaptive.keep_across_entries on, the ground station), three full
+with data/adaptive.yaml, adaptive.keep_across_entries on, the ground station), three full
 perimeters at 6 deg/s from the top, each entry into I from N and back to N after it:
 
 1. cold: the companion's first plan (nothing learned);

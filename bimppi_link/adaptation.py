@@ -99,6 +99,9 @@ class Adaptation:
             motor_lag_s=self.estimator.settings.motor_lag_s,
             max_friction_arm_m=self.estimator.settings.max_friction_arm_m)) \
             if cfg.adaptive.breakaway_friction else None
+        # An entry into I with the load kept: until the gear has broken free, the estimated
+        # gravity is not cancelled (entered_i).
+        self._until_free = False
 
     def update(self, phi: float, phi_dot: float, out: InspectionOutput, dt: float) -> bool:
         """Feed one sample: the state the controller saw (phi rad unwrapped, phi_dot rad/s),
@@ -113,7 +116,10 @@ class Adaptation:
             if self.breakaway is not None:
                 self._breakaway(phi, out.torque, push, dt)
         self.estimate = self.estimator.estimate()
-        self.controller.set_model(self.estimate)
+        if self._until_free and self.controller.reference_rate != 0.0 \
+                and not self.controller.gear_stuck:
+            self._until_free = False  # broken free: the learned law from here
+        self.controller.set_model(self._flown(self.estimate))
         if self.predictor is not None and self.controller.friction_compensation \
                 and not out.fault:
             self.predictor.coulomb_nm = self.estimate.used.coulomb_nm(
@@ -135,6 +141,22 @@ class Adaptation:
                 and (gravity_known or abs(math.sin(phi)) <= BREAKAWAY_MAX_SIN):
             self.estimator.seed_friction(arm)
             self.controller.rebase()
+
+    def entered_i(self) -> None:
+        """An entry into I that keeps the load (adaptive.keep_across_entries): the first
+        breakaway is flown by the configured law (its integrator builds the breakaway
+        torque in about 2 s), the learned one from the first sample the gear moves with the
+        reference. With the compensated law from rest the gear stayed stuck 2.5 s (5 deg
+        behind on the perturbed SITL vehicle; docs/tuning.md)."""
+        self.resync()
+        self._until_free = self.breakaway is not None  # it tells stuck from free
+
+    def _flown(self, e: Estimate) -> Estimate:
+        """What the controller flies: the estimate, without the gravity before the first
+        breakaway of an entry (entered_i)."""
+        if not self._until_free:
+            return e
+        return e._replace(trusted=(e.trusted[0], False, False, *e.trusted[3:]))
 
     def resync(self) -> None:
         """The torques of the last samples were not applied as sent (a HOLD, a restart):
@@ -168,7 +190,7 @@ class Adaptation:
 
     def _rescheduled(self) -> None:
         self.estimate = self.estimator.estimate()
-        self.controller.set_model(self.estimate)
+        self.controller.set_model(self._flown(self.estimate))
 
     def reset(self) -> None:
         """Forget the estimate (new pipe or payload): back to the configured law."""
@@ -177,6 +199,7 @@ class Adaptation:
             self.breakaway.reset()
         if self.predictor is not None:
             self.predictor.coulomb_nm = 0.0  # until the next sample says on what
+        self._until_free = False
         self._rescheduled()
 
     def log_record(self) -> dict[str, float | bool | int]:

@@ -615,7 +615,9 @@ class InspectionLoop:
             # adaptive.keep_across_entries (usually the same pipe and payload, as ArduPilot
             # keeps MOT_THST_HOVER across flights; a change is the operator's reset,
             # MAV_CMD_ESTIMATE_RESET), else the entry starts from the configured model.
-            if start is StartTorque.ZERO and not self.cfg.adaptive.keep_across_entries:
-                self.adaptation.reset()
-            else:
+            if start is not StartTorque.ZERO:
                 self.adaptation.resync()
+            elif self.cfg.adaptive.keep_across_entries:
+                self.adaptation.entered_i()
+            else:
+                self.adaptation.reset()

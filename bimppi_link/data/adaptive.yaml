@@ -15,7 +15,7 @@ adaptive:
   viscous_nm_s_rad: 0.0        # N m s/rad
   forgetting: 0.9995           # per 5 ms sample: a memory of about 10 s
   motor_lag_s: 0.03            # s: the motors' lag, as the estimator models it
-  keep_across_entries: false   # end to end a warm plan broke away late (docs/tuning.md)
+  keep_across_entries: true    # the learned load kept across entries (estimate reset)
   gravity_compensation: true
   q11: 4.434
   q22: 0.4064

@@ -32,8 +32,8 @@ from bimppi_link.protocol import (
 from bimppi_link.sim.perturbed import TruePlant, _step_world
 
 ADAPTIVE = config.load("adaptive")
-WARM = dataclasses.replace(ADAPTIVE, adaptive=dataclasses.replace(ADAPTIVE.adaptive,
-                                                                  keep_across_entries=True))
+COLD = dataclasses.replace(ADAPTIVE, adaptive=dataclasses.replace(ADAPTIVE.adaptive,
+                                                                  keep_across_entries=False))
 SETTINGS = companion_settings.load()
 INSPECT, STAB = int(CopterMode.INSPECT), int(CopterMode.STABILIZE)
 DT = 0.005
@@ -190,12 +190,16 @@ def test_a_hold_keeps_the_estimate_and_restarts_the_filters(
 def two_entries() -> tuple[World, Adaptation, float, float]:
     """A perimeter, back to N, into I again and a second perimeter, the load kept across
     the entry: (world, adaptation, max |e| of the first plan, of the second), deg."""
-    loop, adaptation = adapted_loop(WARM)
+    assert ADAPTIVE.adaptive.keep_across_entries  # as shipped
+    loop, adaptation = adapted_loop()
     world = World(loop, perturbed())
     world.enter_i()
     cold = world.full_perimeter()
     world.leave_i()
     world.enter_i()
+    # Until the gear breaks free the configured law flies (Adaptation.entered_i).
+    kept = adaptation.estimate.trusted[1:3] == (True, True)
+    assert kept and not adaptation.controller.gravity_compensation
     return world, adaptation, cold, world.full_perimeter()
 
 
@@ -208,9 +212,8 @@ def test_an_entry_into_i_keeps_the_learned_load_and_flies_it_better(
     assert warm < 0.8 * cold, (cold, warm)
 
 
-def test_by_default_an_entry_starts_from_the_configured_model() -> None:
-    assert not ADAPTIVE.adaptive.keep_across_entries
-    loop, adaptation = adapted_loop()
+def test_without_keep_across_entries_an_entry_starts_from_the_configured_model() -> None:
+    loop, adaptation = adapted_loop(COLD)
     world = World(loop, perturbed())
     adaptation.estimator.samples = 10_000  # as if it had flown before
     world.enter_i()
