@@ -142,7 +142,7 @@ def _fly(s: Session, job: job_file.JobFile, total: int, kill_at: int,
         # in simulated time: in lock-step the host's load slows the simulation
         if not s.gcs.wait_text_sim(NODE, f"JOB: stop {kill_at}/{total}", 300.0):
             return f"stop {kill_at} was never recorded"
-        time.sleep(min(2.0, s.wall(2.0)))  # on the way to the next stop
+        s.gcs.sleep_sim(2.0)  # on the way to the next stop
         s.node.kill()
         killed = time.monotonic()
         say(f"companion killed after stop {kill_at}: restarting it")

@@ -244,6 +244,23 @@ class GroundStation:
             time.sleep(POLL_S)
         return None
 
+    def sleep_sim(self, sim_s: float, wall_cap_s: float = 120.0) -> bool:
+        """Until `sim_s` of the autopilot's clock (its ATTITUDE) have passed: a pause that
+        means the same flight at any pace (in lock-step the CPU sets it). False when the
+        clock did not advance that far within `wall_cap_s` (a stopped vehicle)."""
+        end_wall = time.monotonic() + wall_cap_s
+        start_sim: float | None = None
+        while time.monotonic() < end_wall:
+            with self._lock:
+                now_sim = self.seen.sim_t
+            if now_sim is not None:
+                if start_sim is None:
+                    start_sim = now_sim
+                elif now_sim - start_sim >= sim_s:
+                    return True
+            time.sleep(POLL_S)
+        return False
+
     def until_accepted(self, command: int | Command, *params: float, timeout: float,
                        retry_guards: frozenset[Guard] = PASSING_GUARDS
                        ) -> tuple[int | None, str]:
@@ -335,8 +352,12 @@ class Session:
                           gcs_port=self.node_gcs_port, log_dir=self.log_dir, **self.node_args)
 
     def wall(self, sim_s: float) -> float:
-        """Wall seconds for `sim_s` simulated seconds, with slack for a loaded machine."""
-        return sim_s / self.speedup * WALL_SLACK_FACTOR + WALL_SLACK_S
+        """Wall seconds for `sim_s` simulated seconds, with slack for a loaded machine.
+        In lock-step the speedup is only a cap: the CPU sets the pace (a loaded host slows
+        simulated time), so the budget is that of real time, which the slowest lock-step
+        run here keeps above."""
+        pace = min(self.speedup, 1.0) if self.lockstep_s is not None else self.speedup
+        return sim_s / pace * WALL_SLACK_FACTOR + WALL_SLACK_S
 
     def close(self) -> None:
         self.gcs.close()

@@ -2,9 +2,12 @@
 ground station, all over loopback UDP. The SITL runs in lock-step (BIMPPI_E2E_LOCKSTEP, the
 wall seconds it waits for each answer, default 2; 0 = wall-clock pacing): while the
 companion streams, simulated time waits for its answer to every sample, so the host's load
-cannot make the autopilot HOLD and the suite may run at BIMPPI_E2E_SPEEDUP (default 3 in
-lock-step, 1 without) times the wall clock. Nothing here asserts on wall-clock timing.
-tests/e2e/test_lockstep.py and tests/faults keep runs in real time beside it.
+cannot make the autopilot HOLD, and the suite runs as fast as the CPU allows: the SITL's
+BIMPPI_E2E_SPEEDUP (default 20 in lock-step, 1 without) is only a cap, above the pace a
+lock-stepped sample allows here (4-10x), and the harness budgets its waits as if in real
+time (Session.wall). Pauses are in simulated time (GroundStation.sleep_sim). Nothing here
+asserts on wall-clock timing. tests/e2e/test_lockstep.py and tests/faults keep runs in
+real time beside it.
 
 BIMPPI_AUTOPILOT_URL=udpout:HOST:PORT runs the autopilot-agnostic part of the suite against
 that autopilot (a patched ArduPilot SITL); otherwise those variants are skipped visibly.
@@ -22,7 +25,7 @@ from bimppi_link.harness import Session
 
 _LOCKSTEP_S = float(os.environ.get("BIMPPI_E2E_LOCKSTEP", "2"))
 LOCKSTEP_S: float | None = _LOCKSTEP_S if _LOCKSTEP_S > 0 else None
-SPEEDUP = float(os.environ.get("BIMPPI_E2E_SPEEDUP", "3" if LOCKSTEP_S else "1"))
+SPEEDUP = float(os.environ.get("BIMPPI_E2E_SPEEDUP", "20" if LOCKSTEP_S else "1"))
 REPO = Path(__file__).resolve().parents[2]
 TUNED = REPO / "configs" / "tuned.yaml"
 

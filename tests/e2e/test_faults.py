@@ -135,7 +135,7 @@ def test_node_killed_mid_inspection_resumes(tmp_path: Path, session_factory) -> 
     s.node.kill()
     assert gcs.wait_text("ap", "stream lost, HOLD", s.wall(2), since=t_kill), \
         "autopilot did not HOLD"
-    time.sleep(s.wall(1.0) - 5 if s.wall(1.0) > 5 else 0.3)
+    assert gcs.sleep_sim(1.0), "the simulation stopped"  # a second in HOLD
     s.node = s.start_node(name="companion-restarted")
     # (Its first words go to the log: on a udpin GCS link a fresh process cannot reach the
     # ground station before it has heard from it.)

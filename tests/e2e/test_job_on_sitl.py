@@ -55,7 +55,7 @@ def test_the_example_job_survives_a_companion_kill_without_entering_a_keep_out_s
     # mid-job: stop 5 (350 deg) done, on the way to 330 over the top
     # waits in simulated time: in lock-step the host's load slows the simulation
     assert s.gcs.wait_text_sim(NODE, "JOB: stop 5/12", 90.0), s.gcs.texts(NODE)
-    time.sleep(s.wall(2.0) - 5.0 if s.wall(2.0) > 5.0 else 0.5)
+    assert s.gcs.sleep_sim(2.0), "the simulation stopped"  # on the way to 330
     s.node.kill()
     killed = time.monotonic()
     s.node = s.start_node("companion-restarted")

@@ -22,16 +22,17 @@ from bimppi_link.harness import Session
 from bimppi_link.protocol import TEXT_STREAM_LOST
 from sitl.truthlog import truth_summary
 
-from .conftest import TUNED
+from .conftest import SPEEDUP, TUNED
 
-SPEEDUP = 3.0  # lock-step makes a fast SITL safe; the control case HOLDs all the more
+WALL_CLOCK_SPEEDUP = 3.0  # the control case: a fast SITL HOLDs all the more
 STALL_S = 0.5  # wall: five times INSP_TMO_MS at speedup 1
 
 
 def _stall_mid_plan(tmp_path: Path, lockstep_s: float | None) -> tuple[Session, float]:
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(scenario_yaml("full"), encoding="utf-8")
-    s = Session(tmp_path / "run", scenario=scenario, seed=3, speedup=SPEEDUP,
+    speedup = WALL_CLOCK_SPEEDUP if lockstep_s is None else SPEEDUP
+    s = Session(tmp_path / "run", scenario=scenario, seed=3, speedup=speedup,
                 vehicle_config=str(TUNED), lockstep_s=lockstep_s)
     gcs = s.gcs
     ok, why = s.start_plan(0, 6.0)
@@ -64,7 +65,7 @@ def test_a_stalled_companion_makes_the_wall_clock_sitl_hold(tmp_path: Path,
     # The samples queued during the stall are judged in order, so the angle stays on the
     # gyro's path: the stall is a HOLD and a resume, never an angle-integrity stop.
     assert s.gcs.wait_text("ap", "INSP: resumed", s.wall(5), since=t_stall)
-    time.sleep(s.wall(2.0) - 5.0 if s.wall(2.0) > 5.0 else 1.0)
+    assert s.gcs.sleep_sim(2.0), "the simulation stopped"
     stops = [t for t in s.gcs.texts("node", t_stall) if t.startswith("SAFE:")]
     assert not stops, stops
 

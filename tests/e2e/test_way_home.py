@@ -10,9 +10,7 @@ leaves to N. The vehicle never leaves the pipe.
 from __future__ import annotations
 
 import math
-import os
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -30,20 +28,17 @@ from bimppi_link.protocol import (
 )
 from sitl.truthlog import truth_summary
 
-REPO = Path(__file__).resolve().parents[2]
-TUNED = REPO / "configs" / "tuned.yaml"
-SPEEDUP = float(os.environ.get("BIMPPI_E2E_SPEEDUP", "1"))
+from .conftest import TUNED
+
 ABORT_AT_DEG = 110.0
 
 
 @pytest.fixture
-def session(tmp_path: Path) -> Iterator[Session]:
+def session(tmp_path: Path, session_factory) -> Session:  # type: ignore[no-untyped-def]
+    # lock-step (conftest): an abort, refusals and a goto need no wall clock
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(scenario_yaml("full"), encoding="utf-8")
-    s = Session(tmp_path / "run", scenario=scenario, seed=3, speedup=SPEEDUP,
-                vehicle_config=str(TUNED))
-    yield s
-    s.close()
+    return session_factory(scenario=scenario, vehicle_config=str(TUNED))
 
 
 def test_home_from_the_side_after_an_abort(session: Session) -> None:
