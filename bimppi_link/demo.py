@@ -43,6 +43,9 @@ from .run_metrics import (
 
 PLAN_KINDS = {PLAN_NAMES[kind]: kind for kind in INSPECTION_PLANS}
 DEFAULT_SPEEDUP = 2.0  # SITL speedup: 50 ms of host stall before a HOLD
+# The command line's default pacing: lock-step (the README's first command must not fail
+# because the host is busy); --wall-clock shows the real-time behaviour.
+DEFAULT_LOCKSTEP_S = 1.0
 PLAN_SWEEP_DEG = {PlanKind.FULL_PERIMETER: 360.0, PlanKind.TOP_TO_BOTTOM: 180.0,
                   PlanKind.BOTTOM_TO_TOP: 180.0}
 PLAN_END_SLACK_S = 10.0  # simulated seconds beyond the sweep before a plan has failed
@@ -325,9 +328,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--rate", type=float, default=6.0, help="roll rate, deg/s (default 6)")
     p.add_argument("--direction", type=int, choices=(1, -1), default=1)
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP,
-                   help=f"SITL simulated seconds per wall second (default {DEFAULT_SPEEDUP:g}: "
-                        "a host stall longer than INSP_TMO_MS / speedup makes the autopilot "
-                        "HOLD)")
+                   help="SITL simulated seconds per wall second (default "
+                        f"{DEFAULT_SPEEDUP:g}; in lock-step an upper bound)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", metavar="DIR", type=Path,
                    help="output folder (default ./bimppi-demo-PLAN-TIMESTAMP)")
@@ -335,11 +337,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--error-bound", type=float, default=DEFAULT_ERROR_BOUND_DEG,
                    metavar="DEG", help="max |e| above this fails the run (default "
                                        f"{DEFAULT_ERROR_BOUND_DEG:g} deg)")
-    p.add_argument("--lockstep", type=float, nargs="?", const=1.0, default=None,
-                   metavar="WAIT_S",
-                   help="the SITL waits for the companion's answer to each sample while it "
-                        "streams (up to WAIT_S wall seconds, default 1): results independent "
-                        "of the host's load; default off (wall-clock pacing)")
+    pacing = p.add_mutually_exclusive_group()
+    pacing.add_argument("--lockstep", type=float, nargs="?", const=DEFAULT_LOCKSTEP_S,
+                        metavar="WAIT_S",
+                        help="the default: the SITL waits for the companion's answer to each "
+                             "sample while it streams (up to WAIT_S wall seconds, default "
+                             f"{DEFAULT_LOCKSTEP_S:g}), so the host's load cannot make it HOLD")
+    pacing.add_argument("--wall-clock", action="store_true",
+                        help="pace the SITL by the wall clock only, as a real vehicle: a host "
+                             "stall longer than INSP_TMO_MS / speedup makes the autopilot HOLD")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--job", metavar="FILE", type=Path,
                    help="fly this inspection job instead of a plan, killing and restarting "
@@ -348,6 +354,13 @@ def register(subparsers: Any) -> None:
                    help="with --job: kill the companion after stop N (default: the middle "
                         "stop; -1: never)")
     p.set_defaults(func=run)
+
+
+def lockstep_wait(args: argparse.Namespace) -> float | None:
+    """The SITL's lock-step wait the command line asks for (None: wall-clock pacing)."""
+    if args.wall_clock:
+        return None
+    return DEFAULT_LOCKSTEP_S if args.lockstep is None else args.lockstep
 
 
 def run(args: argparse.Namespace) -> int:
@@ -359,7 +372,7 @@ def run(args: argparse.Namespace) -> int:
                        vehicle_config=args.config, companion_config=args.companion_config,
                        rate=args.rate, direction=args.direction, speedup=args.speedup,
                        seed=args.seed, out=args.out, sitl_config=args.sitl_config,
-                       error_bound_deg=args.error_bound, lockstep_s=args.lockstep)
+                       error_bound_deg=args.error_bound, lockstep_s=lockstep_wait(args))
     if not opts.rate > 0:
         print("bimppi demo: --rate must be > 0", file=sys.stderr)
         return 2

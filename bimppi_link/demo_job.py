@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from . import job as job_file
+from .demo import lockstep_wait
 from .demo_scenario import scenario_yaml
 from .gcs.commands import ExitCode
 from .gcs.coverage import StopRecord, read_stops_csv
@@ -177,7 +178,8 @@ def run(args: argparse.Namespace) -> int:
     """`bimppi demo --job FILE` (demo.py's parser)."""
     try:
         result = run_job_demo(args.job, args.out, vehicle_config=args.config,
-                              speedup=args.speedup, seed=args.seed, lockstep_s=args.lockstep,
+                              speedup=args.speedup, seed=args.seed,
+                              lockstep_s=lockstep_wait(args),
                               kill_after_stop=args.kill_after_stop)
     except ConfigError as exc:
         print(f"bimppi demo: {args.job}: {exc}")

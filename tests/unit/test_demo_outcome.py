@@ -116,3 +116,17 @@ def test_truth_summary_counts_hold_entries(tmp_path: Path) -> None:
     path.write_text(header + "\n".join(rows) + "\n", encoding="utf-8")
     t = demo.truth_summary(path)
     assert t == {"lost_contact": True, "frames_rejected": 2, "truth_holds": 2}
+
+
+def test_the_command_line_paces_in_lock_step_unless_told_wall_clock() -> None:
+    parser = argparse.ArgumentParser()
+    demo.register(parser.add_subparsers())
+    def wait(*argv: str) -> float | None:
+        return demo.lockstep_wait(parser.parse_args(["demo", *argv]))
+
+    assert wait() == demo.DEFAULT_LOCKSTEP_S
+    assert wait("--lockstep") == demo.DEFAULT_LOCKSTEP_S
+    assert wait("--lockstep", "3") == 3.0
+    assert wait("--wall-clock") is None
+    with pytest.raises(SystemExit):
+        parser.parse_args(["demo", "--wall-clock", "--lockstep"])
