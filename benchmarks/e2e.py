@@ -3,11 +3,14 @@ pymavlink echo (benchmarks/echo.py) answering the same SITL, each behind the tim
 proxy (benchmarks/probe.py), at one ATTITUDE rate. Figures only, never asserts.
 
     python benchmarks/e2e.py [--rates 50 100 200 400] [--seconds S] [--share F]
+                             [--companion-config YAML]
 
 Per run: latency ATTITUDE -> frame (p50, p99, max), samples unanswered (skipped), the
 answerer's CPU (% of one core and us per answered sample), frame gaps, and the autopilot's
 HOLDs during the window. --share F puts the answerer under a CPU quota of F of one core
-(benchmarks/quota.py), as a stand-in for a slower computer.
+(benchmarks/quota.py), as a stand-in for a slower computer. --companion-config gives the
+companion a settings file, e.g. with the `host:` levers (docs/install.md); with it, the
+default companion runs too, beside it in the same run, as the baseline.
 """
 
 from __future__ import annotations
@@ -65,10 +68,11 @@ class StallLoggingSession(Session):
 
 
 def session(out: Path, rate_hz: float, link: Any, stall_log: Path | None,
-            threshold_ms: float) -> Session:
+            threshold_ms: float, companion_config: Path | None = None) -> Session:
     kw: dict[str, Any] = {"scenario": None, "seed": 1, "speedup": 1.0,
                           "vehicle_config": "tuned", "autopilot_link": link,
-                          "node_extra": ["--attitude-hz", f"{rate_hz:g}"]}
+                          "node_extra": ["--attitude-hz", f"{rate_hz:g}"],
+                          "companion_config": companion_config}
     if stall_log is None:
         return Session(out, **kw)
     return StallLoggingSession(out, stall_log, threshold_ms, **kw)
@@ -76,7 +80,8 @@ def session(out: Path, rate_hz: float, link: Any, stall_log: Path | None,
 
 def companion(rate_hz: float, seconds: float, share: float | None = None,
               out: Path | None = None, stall_log: Path | None = None,
-              threshold_ms: float = 5.0) -> dict[str, Any]:
+              threshold_ms: float = 5.0, companion_config: Path | None = None
+              ) -> dict[str, Any]:
     """The companion in regime I on the pipe top (tuned configuration, seed 1); with
     `stall_log`, under the stall monitor (benchmarks/instrumented_node.py)."""
     with tempfile.TemporaryDirectory(prefix="bimppi-e2e-") as tmp:
@@ -87,7 +92,7 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
             probes.append(Probe(ap_port))
             return probes[-1].port
 
-        s = session(where / "run", rate_hz, link, stall_log, threshold_ms)
+        s = session(where / "run", rate_hz, link, stall_log, threshold_ms, companion_config)
         quota = None
         try:
             if not s.wait_node_up(30):
@@ -142,15 +147,21 @@ def echo(rate_hz: float, seconds: float, share: float | None = None) -> dict[str
             sitl.stop()
 
 
-def side_by_side(rate_hz: float, seconds: float, share: float | None = None
-                 ) -> dict[str, Any]:
+def _ratios(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
+    return {key: a[key] / b[key] for key in ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer")
+            if key in a and key in b and b[key]}
+
+
+def side_by_side(rate_hz: float, seconds: float, share: float | None = None,
+                 companion_config: Path | None = None) -> dict[str, Any]:
     c = companion(rate_hz, seconds, share)
     e = echo(rate_hz, seconds, share)
-    ratios = {}
-    for key in ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer"):
-        if key in c and key in e and e[key]:
-            ratios[key] = c[key] / e[key]
-    return {"rate_hz": rate_hz, "companion": c, "echo": e, "ratio": ratios}
+    row = {"rate_hz": rate_hz, "companion": c, "echo": e, "ratio": _ratios(c, e)}
+    if companion_config is not None:
+        configured = companion(rate_hz, seconds, share, companion_config=companion_config)
+        row["configured"] = configured
+        row["ratio_configured"] = _ratios(configured, e)
+    return row
 
 
 def line(name: str, r: dict[str, Any]) -> str:
@@ -169,11 +180,13 @@ def main() -> None:
     p.add_argument("--rates", type=float, nargs="+", default=[50, 100, 200, 400])
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--share", type=float, default=None, help="CPU quota, share of one core")
+    p.add_argument("--companion-config", type=Path, default=None, metavar="YAML",
+                   help="also run the companion with these settings (e.g. host: levers)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     rows = []
     for rate in args.rates:
-        r = side_by_side(rate, args.seconds, args.share)
+        r = side_by_side(rate, args.seconds, args.share, args.companion_config)
         rows.append(r)
         print(f"{rate:g} Hz, {args.seconds:g} s" + (f", CPU quota {args.share:g}"
                                                      if args.share else ""), flush=True)
@@ -181,6 +194,11 @@ def main() -> None:
         print(line("echo", r["echo"]))
         print("  ratio    " + "  ".join(f"{k} {v:.2f}x" for k, v in r["ratio"].items()),
               flush=True)
+        if "configured" in r:
+            print(line("with YAML", r["configured"]))
+            print("  ratio    " + "  ".join(f"{k} {v:.2f}x"
+                                            for k, v in r["ratio_configured"].items()),
+                  flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

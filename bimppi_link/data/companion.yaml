@@ -66,6 +66,11 @@ payload:                       # what a job triggers at each stop (docs/jobs.md)
   retries: 3                   # ... this many times
   timeout_s: 5.0               # s: no answer -> the stop is recorded 'no answer', job goes on
 
+host:                          # the process on its host (docs/install.md): all off
+  cpus: []                     # CPUs to run on, e.g. [3]; []: any
+  realtime_priority: 0         # SCHED_FIFO 1..99 (below ArduPilot's); 0: as started
+  lock_memory: false           # mlockall: no page fault in the loop
+
 logs:
   dir: null                    # null: no files, stderr only
   tlog: true                   # .tlog of the autopilot link

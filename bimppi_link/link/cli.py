@@ -11,7 +11,8 @@ from typing import Any
 
 from .. import config as vehicle_config
 from ..config import CONTROLLER_KINDS
-from ..schema import CONFIG_ERROR_EXIT
+from ..schema import CONFIG_ERROR_EXIT, ConfigError
+from . import host
 
 
 def register(subparsers: Any) -> None:
@@ -78,6 +79,17 @@ def run(args: argparse.Namespace) -> int:
     cfg = vehicle_config.load(companion.vehicle_config)
     logging.getLogger("bimppi.link").info(
         "configuration: %s", configuration_origin(args.config, companion.vehicle_config))
+    log = logging.getLogger("bimppi.link")
+    h = companion.host
+    try:
+        placed = host.configure(h.cpus, h.realtime_priority, h.lock_memory)
+    except ConfigError as exc:
+        print(f"bimppi link: {exc}", file=sys.stderr)
+        return CONFIG_ERROR_EXIT
+    for what in placed.applied:
+        log.info("host: %s", what)
+    for warning in placed.refused:
+        log.warning("host: %s", warning)
     try:
         node = Node(companion, cfg)
     except OSError as exc:

@@ -20,7 +20,7 @@ from .. import schema
 from ..angle import AngleCheck
 from ..config import CONTROLLER_KINDS
 from ..protocol import ATTITUDE_RATE_HZ_RANGE, COMPANION_COMPID
-from ..schema import ConfigError, also, field, in_range, one_of
+from ..schema import ConfigError, also, each, field, in_range, one_of
 from ..supervisor import Limits
 
 
@@ -207,6 +207,21 @@ class PayloadSettings:
 
 
 @dataclass(frozen=True)
+class HostSettings:
+    """The process on its host (link/host.py, docs/install.md): all off by default."""
+
+    cpus: tuple[int, ...] = field(default=(), check=each(in_range(0, 1023)),
+                                  doc="CPUs the companion runs on (e.g. [3]: a core ArduPilot "
+                                      "does not use); empty: any")
+    realtime_priority: int = field(default=0, check=in_range(0, 99),
+                                   doc="SCHED_FIFO priority 1..99 (below ArduPilot's threads "
+                                       "on a shared core); 0: as started (the systemd unit "
+                                       "starts it at FIFO 20)")
+    lock_memory: bool = field(default=False, doc="lock the process's memory in RAM "
+                                                 "(mlockall): no page fault in the loop")
+
+
+@dataclass(frozen=True)
 class LogSettings:
     dir: str | None = field(default=None, doc="log directory; null = no files (stderr only)")
     tlog: bool = field(default=True, doc="write a .tlog of the autopilot link")
@@ -232,6 +247,7 @@ class CompanionSettings:
         default_factory=lambda: _shipped(SupervisorSettings, "supervisor"))
     delay: DelaySettings = field(default_factory=DelaySettings)
     payload: PayloadSettings = field(default_factory=PayloadSettings)
+    host: HostSettings = field(default_factory=HostSettings)
     logs: LogSettings = field(default_factory=LogSettings)
     vehicle_config: str | None = field(default="tuned",
                                        doc="vehicle/controller config (path or shipped name; "
