@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -78,12 +79,29 @@ def session(out: Path, rate_hz: float, link: Any, stall_log: Path | None,
     return StallLoggingSession(out, stall_log, threshold_ms, **kw)
 
 
+def pi_scheduling(fifo: int, tmp: Path) -> Path:
+    """A companion settings file asking for SCHED_FIFO `fifo` (the product's own
+    host.realtime_priority lever, link/host.py): the deployed unit's scheduling."""
+    path = tmp / "fifo-companion.yaml"
+    path.write_text(f"host:\n  realtime_priority: {fifo}\n", encoding="utf-8")
+    return path
+
+
+def autopilot_at_fifo(pids: list[int], fifo: int) -> None:
+    """The SITL (the autopilot) and the probe one above the companion, as ArduPilot's main
+    loop runs above it at SCHED_FIFO on a Linux board."""
+    for pid in pids:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(fifo + 1))
+
+
 def companion(rate_hz: float, seconds: float, share: float | None = None,
               out: Path | None = None, stall_log: Path | None = None,
-              threshold_ms: float = 5.0, companion_config: Path | None = None
-              ) -> dict[str, Any]:
+              threshold_ms: float = 5.0, companion_config: Path | None = None,
+              fifo: int | None = None) -> dict[str, Any]:
     """The companion in regime I on the pipe top (tuned configuration, seed 1); with
-    `stall_log`, under the stall monitor (benchmarks/instrumented_node.py)."""
+    `stall_log`, under the stall monitor (benchmarks/instrumented_node.py); with `fifo`,
+    at SCHED_FIFO `fifo` and the SITL and the probe at `fifo` + 1 (needs root or
+    RLIMIT_RTPRIO)."""
     with tempfile.TemporaryDirectory(prefix="bimppi-e2e-") as tmp:
         where = out or Path(tmp)
         probes: list[Probe] = []
@@ -92,7 +110,12 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
             probes.append(Probe(ap_port))
             return probes[-1].port
 
+        if fifo is not None:
+            companion_config = pi_scheduling(fifo, Path(tmp))
         s = session(where / "run", rate_hz, link, stall_log, threshold_ms, companion_config)
+        if fifo is not None:
+            assert s.sitl is not None
+            autopilot_at_fifo([s.sitl.popen.pid, *(p.pid for p in probes)], fifo)
         quota = None
         try:
             if not s.wait_node_up(30):

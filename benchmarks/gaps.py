@@ -2,10 +2,14 @@
 time, loopback): the histogram of gaps between its frames, the longest gap, the autopilot's
 HOLDs, samples skipped, latency and memory. Figures only, never asserts.
 
-    python benchmarks/gaps.py [--minutes 30] [--json out.json]
+    python benchmarks/gaps.py [--minutes 30] [--json out.json] [--fifo PRIO]
 
 The goal (issue 16): longest gap <= 20 ms and no HOLD over 30 minutes on an idle machine.
 A frame gap is what the autopilot sees; INSP_TMO_MS without a frame makes it HOLD.
+--fifo PRIO runs it as deployed on the Pi: the companion at SCHED_FIFO PRIO through its own
+`host.realtime_priority` (the systemd unit uses 20), the SITL standing for ArduPilot one
+above it (ArduPilot's main loop runs at SCHED_FIFO on Linux boards); needs root or
+RLIMIT_RTPRIO. Other processes on the machine then load it without preempting the loop.
 """
 
 from __future__ import annotations
@@ -37,18 +41,25 @@ def main() -> None:
     p.add_argument("--stalls", type=float, default=None, metavar="MS",
                    help="run the companion under the stall monitor: every sample or periodic "
                         "round slower than MS, with its cause")
+    p.add_argument("--fifo", type=int, default=None, metavar="PRIO",
+                   help="the companion at SCHED_FIFO PRIO, the SITL and probe at PRIO + 1")
     args = p.parse_args()
+    if args.fifo is not None and not 1 <= args.fifo <= 98:
+        p.error("--fifo must be in 1..98")
     if not args.minutes > 0:
         p.error("--minutes must be > 0")
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bimppi-stalls-") as tmp:
         stall_log = Path(tmp) / "stalls.jsonl" if args.stalls else None
         r = e2e.companion(args.rate, args.minutes * 60.0, stall_log=stall_log,
-                          threshold_ms=args.stalls or 5.0)
+                          threshold_ms=args.stalls or 5.0, fifo=args.fifo)
         if stall_log is not None:
             r["stalls"] = stall_summary(stall_log)
     r["load_average"] = {"start": load0, "end": os.getloadavg()}
-    print(f"companion at {args.rate:g} Hz for {args.minutes:g} min "
+    r["fifo"] = args.fifo
+    print(f"companion at {args.rate:g} Hz for {args.minutes:g} min"
+          + ("" if args.fifo is None else f", SCHED_FIFO {args.fifo} (SITL {args.fifo + 1})")
+          + " "
           f"(load average {load0[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end)")
     if "error" in r:
         print(f"ERROR {r['error']}")

@@ -189,6 +189,12 @@ class Probe:
                                                       self._results), daemon=True)
         self._proc.start()
 
+    @property
+    def pid(self) -> int:
+        """The proxy process's pid."""
+        assert self._proc.pid is not None
+        return self._proc.pid
+
     def measure(self, seconds: float, pid: int | None) -> dict[str, Any]:
         c0 = cpu_seconds(pid) if pid else 0.0
         rss0 = rss_kib(pid) if pid else None
