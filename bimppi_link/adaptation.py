@@ -95,15 +95,30 @@ class Adaptation:
         else:
             push = -(out.forces[0] + out.forces[1] + out.forces[2] + out.forces[3])
             used = self.estimator.update(phi, phi_dot, out.torque, push, dt, out.saturated)
+            self.controller.set_push(push)  # the friction's push, as the estimator's
             if self.breakaway is not None:
                 self._breakaway(phi, out.torque, push, dt)
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
         if self.predictor is not None and self.controller.friction_compensation \
                 and not out.fault:
-            self.predictor.coulomb_nm = self.estimate.used.coulomb_nm(
-                push + self.weight_n * math.cos(phi))
+            self._hand_predictor(self.predictor, phi, push)
         return used
+
+    def _hand_predictor(self, predictor: DelayPredictor, phi: float, push: float) -> None:
+        """The delay predictor predicts with the model flown. While the gravity is trusted
+        (and cancelled) that is the whole estimate: its gravity and the friction braking a
+        moving gear; without the braking the predicted rate ran 25-31 deg/s above the
+        measured 6 deg/s at 240-300 deg on the perturbed vehicle, and the rate feedback
+        on it lagged the vehicle 3 deg. Until then the configured plant and only the hold:
+        with its gravity 29 % off on the perturbed vehicle the braking made it ring."""
+        ctl = self.controller
+        coulomb = self.estimate.used.coulomb_nm(push + self.weight_n * math.cos(phi))
+        if ctl.gravity_compensation:
+            predictor.set_model(ctl.plant, ctl.model.com_offset_rad, coulomb, kinetic=True,
+                                viscous_nm_s_rad=ctl.model.viscous_nm_s_rad)
+        else:
+            predictor.set_model(ctl.nominal, coulomb_nm=coulomb)
 
     def _breakaway(self, phi: float, torque: float, push: float, dt: float) -> None:
         assert self.breakaway is not None
@@ -133,10 +148,11 @@ class Adaptation:
         self.estimator.reset()
         if self.breakaway is not None:
             self.breakaway.reset()
-        if self.predictor is not None:
-            self.predictor.coulomb_nm = 0.0  # until the next sample says on what
+        if self.predictor is not None:  # the configured plant, no friction until the next
+            self.predictor.set_model(self.controller.nominal)  # sample says on what
         self.estimate = self.estimator.estimate()
         self.controller.set_model(self.estimate)
+        self.controller.set_push(self.controller.contact_push_n)
 
     def log_record(self) -> dict[str, float | bool | int]:
         """Flat record for the log and the ground station (names are stable)."""

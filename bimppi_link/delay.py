@@ -227,6 +227,14 @@ class DelayPredictor:
     History is invalid after a controller reset or an autopilot HOLD (the torques recorded
     are not what was applied): call `reset(torque)` with the torque in force from then on
     (0 in HOLD: the collective has no differential). Time going backwards resets it too.
+
+    The model: `plant` (set it, or `set_model`, to what the controller flies with), the
+    centre-of-mass offset `com_offset_rad` (gravity torque s m g r sin(phi + d)), and the
+    gear's friction: `coulomb_nm` holds a gear nearly still; with `kinetic` it also brakes a
+    moving one (and `viscous_nm_s_rad` with it), as sitl/physics.py has it. Without the
+    kinetic part a gear rolling under a torque that only balances gravity and friction is
+    predicted accelerating: on the perturbed SITL vehicle, with the configured plant, the
+    rate came out up to 31 deg/s above the measured 6 deg/s over a 30 ms horizon.
     """
 
     def __init__(self, plant: PipeRotation, delay: float | None = None, capacity: int = 128,
@@ -251,6 +259,24 @@ class DelayPredictor:
         # static friction under the breakaway torque is predicted moving at up to 12 deg/s,
         # and the rate feedback on that prediction pushes against the breakaway.
         self.coulomb_nm = 0.0
+        self.kinetic = False  # coulomb_nm (and viscous) also brake a moving gear
+        self.viscous_nm_s_rad = 0.0  # N m s/rad, with `kinetic` only
+        self.com_offset_rad = 0.0  # rad: d of the gravity torque s m g r sin(phi + d)
+
+    def set_model(self, plant: PipeRotation, com_offset_rad: float = 0.0,
+                  coulomb_nm: float = 0.0, kinetic: bool = False,
+                  viscous_nm_s_rad: float = 0.0) -> None:
+        """Predict with this model from the next call (see the class docstring). Non-finite
+        or negative friction, or a non-finite offset, leave the previous model."""
+        if not (math.isfinite(com_offset_rad) and math.isfinite(coulomb_nm)
+                and math.isfinite(viscous_nm_s_rad) and coulomb_nm >= 0.0
+                and viscous_nm_s_rad >= 0.0):
+            return
+        self.plant = plant
+        self.com_offset_rad = com_offset_rad
+        self.coulomb_nm = coulomb_nm
+        self.kinetic = kinetic
+        self.viscous_nm_s_rad = viscous_nm_s_rad
 
     def reset(self, torque: float = 0.0) -> None:
         """Forget the history; `torque` (N m) is taken as applied over the whole horizon."""
@@ -313,6 +339,8 @@ class DelayPredictor:
         b = plant.gravity_sign * plant.gravity_moment / inertia
         max_step = self.max_step_s
         sin = math.sin
+        off = self.com_offset_rad
+        kinetic = self.kinetic and (self.coulomb_nm > 0.0 or self.viscous_nm_s_rad > 0.0)
         for k in range(n_in + 1):
             if k < n_in:
                 j = (i0 + k) % cap
@@ -323,20 +351,22 @@ class DelayPredictor:
                 t1 = sample_t
             if t1 > t0:
                 h = t1 - t0
-                if self.coulomb_nm > 0.0:  # the gear's hold (_integrate_with_friction)
+                if kinetic:  # hold and braking (_integrate_with_kinetic_friction)
+                    p, w = self._integrate_with_kinetic_friction(p, w, tau, h)
+                elif self.coulomb_nm > 0.0:  # the gear's hold (_integrate_with_friction)
                     p, w = self._integrate_with_friction(p, w, tau, h)
                 elif h / max_step - 1e-9 > 1.0:  # longer than one step: a gap in the samples
                     p, w = self._integrate(p, w, tau, h)
                 else:  # one step: _integrate's RK4 step written out (no call per interval)
                     a = tau / inertia
                     half, sixth = 0.5 * h, h / 6.0
-                    k1v = a + b * sin(p)
+                    k1v = a + b * sin(p + off)
                     k2p = w + half * k1v
-                    k2v = a + b * sin(p + half * w)
+                    k2v = a + b * sin(p + off + half * w)
                     k3p = w + half * k2v
-                    k3v = a + b * sin(p + half * k2p)
+                    k3v = a + b * sin(p + off + half * k2p)
                     k4p = w + h * k3v
-                    k4v = a + b * sin(p + h * k3p)
+                    k4v = a + b * sin(p + off + h * k3p)
                     p, w = (p + sixth * (w + 2.0 * k2p + 2.0 * k3p + k4p),
                             w + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
                 t0 = t1
@@ -357,14 +387,15 @@ class DelayPredictor:
         a = tau / plant.inertia  # rad/s^2 from the torque
         b = plant.gravity_sign * plant.gravity_moment / plant.inertia  # times sin(phi)
         sin, half, sixth = math.sin, 0.5 * dt, dt / 6.0
+        off = self.com_offset_rad
         for _ in range(steps):
-            k1v = a + b * sin(p)
+            k1v = a + b * sin(p + off)
             k2p = w + half * k1v
-            k2v = a + b * sin(p + half * w)
+            k2v = a + b * sin(p + off + half * w)
             k3p = w + half * k2v
-            k3v = a + b * sin(p + half * k2p)
+            k3v = a + b * sin(p + off + half * k2p)
             k4p = w + dt * k3v
-            k4v = a + b * sin(p + dt * k3p)
+            k4v = a + b * sin(p + off + dt * k3p)
             p, w = (p + sixth * (w + 2.0 * k2p + 2.0 * k3p + k4p),
                     w + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
         return p, w
@@ -377,7 +408,47 @@ class DelayPredictor:
         exact balance of torque, gravity and friction, which the model does not know well
         (off by 30 % with a payload, that made the loop ring)."""
         plant = self.plant
-        gravity = plant.gravity_sign * plant.gravity_moment * math.sin(p)
+        gravity = plant.gravity_sign * plant.gravity_moment * math.sin(p + self.com_offset_rad)
         if abs(w) <= STILL_RATE and abs(tau + gravity) <= self.coulomb_nm:
             return p, 0.0
         return self._integrate(p, w, tau, h)
+
+    def _integrate_with_kinetic_friction(self, p: float, w: float, tau: float, h: float
+                                         ) -> tuple[float, float]:
+        """_integrate_with_friction's hold, and a moving gear braked by the Coulomb torque
+        (against the rate at each step's start) and the viscous one, in the RK4 step; a
+        step that would take the rate through zero stops the gear there, and a stopped gear
+        stays while the torques are within the Coulomb limit (sitl/physics.py's rules).
+        One call per recorded interval: the braking cannot be inlined as cheaply."""
+        plant = self.plant
+        off, coulomb = self.com_offset_rad, self.coulomb_nm
+        inv_j = 1.0 / plant.inertia
+        gm = plant.gravity_sign * plant.gravity_moment
+        if abs(w) <= STILL_RATE and abs(tau + gm * math.sin(p + off)) <= coulomb:
+            return p, 0.0
+        steps = max(1, math.ceil(h / self.max_step_s - 1e-9))
+        dt = h / steps
+        b, c, brake = gm * inv_j, self.viscous_nm_s_rad * inv_j, coulomb * inv_j
+        sin, half, sixth = math.sin, 0.5 * dt, dt / 6.0
+        a = tau * inv_j
+        for _ in range(steps):
+            drive = a + b * sin(p + off)
+            if w == 0.0:
+                if abs(drive) <= brake:
+                    continue  # held
+                moving = 1.0 if drive > 0.0 else -1.0
+            else:
+                moving = 1.0 if w > 0.0 else -1.0
+            a_f = a - moving * brake
+            k1v = drive - moving * brake - c * w
+            k2p = w + half * k1v
+            k2v = a_f + b * sin(p + off + half * w) - c * k2p
+            k3p = w + half * k2v
+            k3v = a_f + b * sin(p + off + half * k2p) - c * k3p
+            k4p = w + dt * k3v
+            k4v = a_f + b * sin(p + off + dt * k3p) - c * k4p
+            p, w = (p + sixth * (w + 2.0 * k2p + 2.0 * k3p + k4p),
+                    w + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+            if w * moving < 0.0:
+                w = 0.0  # friction stops the gear, it does not reverse it
+        return p, w

@@ -52,13 +52,15 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
                  compensated_weights: tuple[float, float, float, float] | None = None,
                  stiction_integrator: bool = False, **kwargs: object) -> None:
         """q11, q22, r, integral_gain: the configured (fallback) law. `push_n`: the contact
-        push toward the pipe (N), `weight_n`: m g configured (N), for the normal force
+        push toward the pipe (N), the friction model's push until `set_push` says what the
+        mixer applied; `weight_n`: m g configured (N), for the normal force
         N(phi) = push + W cos(phi) of the friction model. `compensated_weights`: (q11, q22,
         r, K_I) used while the gravity is compensated (default: the same)."""
         kwargs.pop("gravity_feedforward", None)
         super().__init__(plant, q11, q22, r, integral_gain, **kwargs)
         self.nominal = plant
-        self.push_n, self.weight_n = push_n, weight_n
+        self.contact_push_n, self.weight_n = push_n, weight_n
+        self.push_n = push_n  # N: the push the friction feed-forward presses with (set_push)
         self.friction_compensation = friction_compensation
         self.gravity_compensation_allowed = gravity_compensation
         self.gravity_compensation = False  # on only while the estimate is trusted
@@ -102,6 +104,17 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             self.gravity_compensation = compensate
             self.q11, self.q22, self.r, self.integral_gain = self._weights[compensate]
             self._switch_pending = True  # re-set the integrator at the next sample's state
+
+    def set_push(self, push: float) -> None:
+        """N: the push toward the pipe the mixer applied at the last sample, for the next
+        sample's friction. Not the contact push: to keep the motors of one side reverse
+        the mixer adds push (up to inspection.one_side_push_ratio x), the pipe presses back
+        as hard and the Coulomb torque grows with it (k 16 mm, 5 N more: 0.08 N m). The
+        estimator fits k on the applied push, so a feed-forward on the contact push fell
+        short by k times the extra, the steady lag at 240-270 deg on the perturbed vehicle.
+        A non-finite or negative push is ignored (the previous one stays)."""
+        if math.isfinite(push) and push >= 0.0:
+            self.push_n = push
 
     @property
     def reference_rate(self) -> float:
