@@ -4,7 +4,7 @@ The controller keeps the configured model; the world here has its own (`TruePlan
 payload of m_p kg mounted y_p m to the side of the centre of mass changes m, the inertia
 about the pipe and the centre of mass (which moves off the vehicle's z axis by
 d = atan(m_p y_p / (m r) ) ); the landing gear has Coulomb friction mu N r_pipe, with N the
-normal force (push + m g cos(phi) - m r phi_dot^2), sticking while the other torques are
+normal force (the motors' push + m g cos(phi) - m r phi_dot^2), sticking while the other torques are
 below it (as sitl/physics.py), and viscous friction b phi_dot. Motors lag by a first-order
 time constant, the state reaches the controller `delay_steps` samples late, and d(t) is the
 paper's. The same InspectionPipeline as on the vehicle makes the PWM, turned back into
@@ -161,7 +161,10 @@ def fly_perimeter(cfg: Config, world: TruePlant, adaptive: bool, *, seed: int = 
             forces[m] += alpha * (curve.force_for_pwm(out.pwm[outputs[m]]) - forces[m])
         torque = sum(f * y for f, y in zip(forces, roll_row, strict=True))
         t_log[k], e_log[k], tau_log[k] = tk - settle_s, math.degrees(phi - r), torque
-        phi, phi_dot = _step_world(world, phi, phi_dot, torque, float(dist[k]), push, dt)
+        # The pipe presses back with what the motors push (as sitl/physics.py), not with
+        # the push asked for: the one-sided mix adds up to half of it again.
+        pressed = -(forces[0] + forces[1] + forces[2] + forces[3])
+        phi, phi_dot = _step_world(world, phi, phi_dot, torque, float(dist[k]), pressed, dt)
         history.append((phi, phi_dot))
         history.pop(0)
     return FlightResult(t_log, e_log, tau_log, est_log, tr_log)
