@@ -405,8 +405,9 @@ class DelayPredictor:
         """_integrate, except that a gear nearly still (|w| <= STILL_RATE) under torques the
         Coulomb limit holds stays where it is, at rest (static friction, as sitl/physics.py
         holds it). Only the hold: its kinetic part would make the prediction hinge on the
-        exact balance of torque, gravity and friction, which the model does not know well
-        (off by 30 % with a payload, that made the loop ring)."""
+        exact balance of torque, gravity and friction, which the configured model does not
+        know well (off by 30 % with a payload, that made the loop ring); for a model that
+        knows them (a trusted estimate) `kinetic` adds it."""
         plant = self.plant
         gravity = plant.gravity_sign * plant.gravity_moment * math.sin(p + self.com_offset_rad)
         if abs(w) <= STILL_RATE and abs(tau + gravity) <= self.coulomb_nm:
