@@ -89,7 +89,10 @@ def test_braking_stops_a_gear_never_reverses_it(phi, rate, coulomb):
     for k in range(20):
         p.record(k * DT, torque)
     w = p.predict(19 * DT, phi, rate)[1]
-    assert w * rate >= 0.0 and abs(w) <= abs(rate) + PLANT.gravity_moment / PLANT.inertia * 0.04 \
+    # The torque cancels gravity only to round-off (1e-16 rad/s): below that no sign counts.
+    reversed_by = -w if rate > 0 else w if rate < 0 else 0.0
+    assert reversed_by <= 1e-12, (w, rate)
+    assert abs(w) <= abs(rate) + PLANT.gravity_moment / PLANT.inertia * 0.04 \
         * (abs(rate) * 0.04 + 1e-3)
 
 
