@@ -3,11 +3,14 @@ pymavlink echo (benchmarks/echo.py) answering the same SITL, each behind the tim
 proxy (benchmarks/probe.py), at one ATTITUDE rate. Figures only, never asserts.
 
     python benchmarks/e2e.py [--rates 50 100 200 400] [--seconds S] [--share F]
+                             [--companion-config YAML]
 
 Per run: latency ATTITUDE -> frame (p50, p99, max), samples unanswered (skipped), the
 answerer's CPU (% of one core and us per answered sample), frame gaps, and the autopilot's
 HOLDs during the window. --share F puts the answerer under a CPU quota of F of one core
-(benchmarks/quota.py), as a stand-in for a slower computer.
+(benchmarks/quota.py), as a stand-in for a slower computer. --companion-config gives the
+companion a settings file, e.g. with the `host:` levers (docs/install.md); with it, the
+default companion runs too, beside it in the same run, as the baseline.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -65,20 +69,39 @@ class StallLoggingSession(Session):
 
 
 def session(out: Path, rate_hz: float, link: Any, stall_log: Path | None,
-            threshold_ms: float) -> Session:
+            threshold_ms: float, companion_config: Path | None = None) -> Session:
     kw: dict[str, Any] = {"scenario": None, "seed": 1, "speedup": 1.0,
                           "vehicle_config": "tuned", "autopilot_link": link,
-                          "node_extra": ["--attitude-hz", f"{rate_hz:g}"]}
+                          "node_extra": ["--attitude-hz", f"{rate_hz:g}"],
+                          "companion_config": companion_config}
     if stall_log is None:
         return Session(out, **kw)
     return StallLoggingSession(out, stall_log, threshold_ms, **kw)
 
 
+def pi_scheduling(fifo: int, tmp: Path) -> Path:
+    """A companion settings file asking for SCHED_FIFO `fifo` (the product's own
+    host.realtime_priority lever, link/host.py): the deployed unit's scheduling."""
+    path = tmp / "fifo-companion.yaml"
+    path.write_text(f"host:\n  realtime_priority: {fifo}\n", encoding="utf-8")
+    return path
+
+
+def autopilot_at_fifo(pids: list[int], fifo: int) -> None:
+    """The SITL (the autopilot) and the probe one above the companion, as ArduPilot's main
+    loop runs above it at SCHED_FIFO on a Linux board."""
+    for pid in pids:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(fifo + 1))
+
+
 def companion(rate_hz: float, seconds: float, share: float | None = None,
               out: Path | None = None, stall_log: Path | None = None,
-              threshold_ms: float = 5.0) -> dict[str, Any]:
+              threshold_ms: float = 5.0, companion_config: Path | None = None,
+              fifo: int | None = None) -> dict[str, Any]:
     """The companion in regime I on the pipe top (tuned configuration, seed 1); with
-    `stall_log`, under the stall monitor (benchmarks/instrumented_node.py)."""
+    `stall_log`, under the stall monitor (benchmarks/instrumented_node.py); with `fifo`,
+    at SCHED_FIFO `fifo` and the SITL and the probe at `fifo` + 1 (needs root or
+    RLIMIT_RTPRIO)."""
     with tempfile.TemporaryDirectory(prefix="bimppi-e2e-") as tmp:
         where = out or Path(tmp)
         probes: list[Probe] = []
@@ -87,7 +110,12 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
             probes.append(Probe(ap_port))
             return probes[-1].port
 
-        s = session(where / "run", rate_hz, link, stall_log, threshold_ms)
+        if fifo is not None:
+            companion_config = pi_scheduling(fifo, Path(tmp))
+        s = session(where / "run", rate_hz, link, stall_log, threshold_ms, companion_config)
+        if fifo is not None:
+            assert s.sitl is not None
+            autopilot_at_fifo([s.sitl.popen.pid, *(p.pid for p in probes)], fifo)
         quota = None
         try:
             if not s.wait_node_up(30):
@@ -142,15 +170,21 @@ def echo(rate_hz: float, seconds: float, share: float | None = None) -> dict[str
             sitl.stop()
 
 
-def side_by_side(rate_hz: float, seconds: float, share: float | None = None
-                 ) -> dict[str, Any]:
+def _ratios(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
+    return {key: a[key] / b[key] for key in ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer")
+            if key in a and key in b and b[key]}
+
+
+def side_by_side(rate_hz: float, seconds: float, share: float | None = None,
+                 companion_config: Path | None = None) -> dict[str, Any]:
     c = companion(rate_hz, seconds, share)
     e = echo(rate_hz, seconds, share)
-    ratios = {}
-    for key in ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer"):
-        if key in c and key in e and e[key]:
-            ratios[key] = c[key] / e[key]
-    return {"rate_hz": rate_hz, "companion": c, "echo": e, "ratio": ratios}
+    row = {"rate_hz": rate_hz, "companion": c, "echo": e, "ratio": _ratios(c, e)}
+    if companion_config is not None:
+        configured = companion(rate_hz, seconds, share, companion_config=companion_config)
+        row["configured"] = configured
+        row["ratio_configured"] = _ratios(configured, e)
+    return row
 
 
 def line(name: str, r: dict[str, Any]) -> str:
@@ -169,11 +203,13 @@ def main() -> None:
     p.add_argument("--rates", type=float, nargs="+", default=[50, 100, 200, 400])
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--share", type=float, default=None, help="CPU quota, share of one core")
+    p.add_argument("--companion-config", type=Path, default=None, metavar="YAML",
+                   help="also run the companion with these settings (e.g. host: levers)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     rows = []
     for rate in args.rates:
-        r = side_by_side(rate, args.seconds, args.share)
+        r = side_by_side(rate, args.seconds, args.share, args.companion_config)
         rows.append(r)
         print(f"{rate:g} Hz, {args.seconds:g} s" + (f", CPU quota {args.share:g}"
                                                      if args.share else ""), flush=True)
@@ -181,6 +217,11 @@ def main() -> None:
         print(line("echo", r["echo"]))
         print("  ratio    " + "  ".join(f"{k} {v:.2f}x" for k, v in r["ratio"].items()),
               flush=True)
+        if "configured" in r:
+            print(line("with YAML", r["configured"]))
+            print("  ratio    " + "  ".join(f"{k} {v:.2f}x"
+                                            for k, v in r["ratio_configured"].items()),
+                  flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

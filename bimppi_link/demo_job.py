@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from . import job as job_file
+from .demo import lockstep_wait
 from .demo_scenario import scenario_yaml
 from .gcs.commands import ExitCode
 from .gcs.coverage import StopRecord, read_stops_csv
@@ -142,7 +143,7 @@ def _fly(s: Session, job: job_file.JobFile, total: int, kill_at: int,
         # in simulated time: in lock-step the host's load slows the simulation
         if not s.gcs.wait_text_sim(NODE, f"JOB: stop {kill_at}/{total}", 300.0):
             return f"stop {kill_at} was never recorded"
-        time.sleep(min(2.0, s.wall(2.0)))  # on the way to the next stop
+        s.gcs.sleep_sim(2.0)  # on the way to the next stop
         s.node.kill()
         killed = time.monotonic()
         say(f"companion killed after stop {kill_at}: restarting it")
@@ -177,7 +178,8 @@ def run(args: argparse.Namespace) -> int:
     """`bimppi demo --job FILE` (demo.py's parser)."""
     try:
         result = run_job_demo(args.job, args.out, vehicle_config=args.config,
-                              speedup=args.speedup, seed=args.seed, lockstep_s=args.lockstep,
+                              speedup=args.speedup, seed=args.seed,
+                              lockstep_s=lockstep_wait(args),
                               kill_after_stop=args.kill_after_stop)
     except ConfigError as exc:
         print(f"bimppi demo: {args.job}: {exc}")
