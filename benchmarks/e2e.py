@@ -29,7 +29,7 @@ from typing import Any
 from probe import Probe
 from quota import CpuQuota
 
-from bimppi_link.harness import AUTOPILOT, Session
+from bimppi_link.harness import AUTOPILOT, NODE, Session
 from bimppi_link.processes import (
     Proc,
     child_env,
@@ -130,9 +130,16 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
             pid = s.node.popen.pid
             quota = _with_quota(pid, share)
             since = time.monotonic()
+            counters0 = dict(s.gcs.seen.ap_counters)
             row = probes[0].measure(seconds, pid)
             row["holds"] = sum(1 for t in s.gcs.texts(AUTOPILOT, since)
                                if t.startswith(TEXT_STREAM_LOST))
+            # What the autopilot said and counted meanwhile: why a HOLD came, if one did.
+            row["autopilot_texts"] = s.gcs.texts(AUTOPILOT, since)[:50]
+            row["companion_texts"] = s.gcs.texts(NODE, since)[:50]
+            row["autopilot_counter_changes"] = {
+                k: v - counters0.get(k, 0) for k, v in s.gcs.seen.ap_counters.items()
+                if v != counters0.get(k, 0)}
             return row
         finally:
             if quota is not None:

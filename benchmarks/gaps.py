@@ -41,6 +41,8 @@ def main() -> None:
     p.add_argument("--stalls", type=float, default=None, metavar="MS",
                    help="run the companion under the stall monitor: every sample or periodic "
                         "round slower than MS, with its cause")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="keep the run's logs (SITL, truth log, companion) in DIR")
     p.add_argument("--fifo", type=int, default=None, metavar="PRIO",
                    help="the companion at SCHED_FIFO PRIO, the SITL and probe at PRIO + 1")
     args = p.parse_args()
@@ -52,7 +54,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bimppi-stalls-") as tmp:
         stall_log = Path(tmp) / "stalls.jsonl" if args.stalls else None
         r = e2e.companion(args.rate, args.minutes * 60.0, stall_log=stall_log,
-                          threshold_ms=args.stalls or 5.0, fifo=args.fifo)
+                          threshold_ms=args.stalls or 5.0, fifo=args.fifo, out=args.out)
         if stall_log is not None:
             r["stalls"] = stall_summary(stall_log)
     r["load_average"] = {"start": load0, "end": os.getloadavg()}
@@ -71,6 +73,10 @@ def main() -> None:
         print(f"longest gap between attitudes {r['longest_attitude_gap_ms']:.1f} ms")
         print(f"longest gap {r['longest_gap_ms']:.1f} ms, autopilot HOLDs {r['holds']}, "
               f"peak RSS growth {r.get('rss_growth_kib', '?')} KiB")
+        print(f"autopilot counters changed: {r['autopilot_counter_changes']}")
+        for who in ("autopilot", "companion"):
+            for text in r[f"{who}_texts"]:
+                print(f"  {who}: {text}")
     if "stalls" in r:
         st = r["stalls"]
         print(f"stalls over {args.stalls:g} ms (whole run, set-up included): {st['count']}")
