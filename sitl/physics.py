@@ -42,6 +42,7 @@ class Contact(IntEnum):
 _PIPE, _FLOOR = Contact.PIPE, Contact.FLOOR  # bound once: the step compares every time
 # N: every motor below this counts as stopped (a lag decays toward zero, never to it)
 MOTORS_STOPPED_N = 1e-3
+FORCE_TABLE_MAX = 4096  # PWM values whose thrust is remembered (a 3D ESC uses ~1000)
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,6 +128,8 @@ class Physics:
         self._yaw_row = tuple(float(c) for c in mat[3])
         mc = cfg.motors
         self.curve = ThrustCurve(res.motor_fmax, mc.deadband_us, mc.thrust_expo)
+        self._output_of_motor = self.alloc.output_of_motor
+        self._force_of_pwm: dict[float, float] = {}  # see _force_for
         tau = mc.time_constant_s
         self._alpha = 1.0 if tau <= 0 else 1.0 - math.exp(-self.dt / tau)
         self._reversal_steps = round(mc.reversal_s / self.dt)
@@ -222,9 +225,16 @@ class Physics:
     def step(self, pwm: tuple[int, ...]) -> None:
         """Advance one step with output-channel PWM `pwm` (SERVO1..4) held over it."""
         if pwm != self._pwm:
-            curve = self.curve
-            f1, f2, f3, f4 = (curve.force_for_pwm(p) for p in self.alloc.from_outputs(pwm))
-            self._fcmd = (f1, f2, f3, f4)
+            # the outputs in paper-motor order (Allocation.from_outputs, written out), each
+            # through the thrust curve once per PWM value (a pure function of an integer)
+            o0, o1, o2, o3 = self._output_of_motor
+            table = self._force_of_pwm
+            p0, p1, p2, p3 = pwm[o0], pwm[o1], pwm[o2], pwm[o3]
+            f0, f1, f2, f3 = table.get(p0), table.get(p1), table.get(p2), table.get(p3)
+            if f0 is None or f1 is None or f2 is None or f3 is None:
+                f0, f1, f2, f3 = (self._force_for(p0), self._force_for(p1),
+                                  self._force_for(p2), self._force_for(p3))
+            self._fcmd = (f0, f1, f2, f3)
             self._pwm = pwm
         if self._reversal_steps:
             fc, spin = self._fcmd, self.spin
@@ -263,6 +273,17 @@ class Physics:
             self._step_air(thrust, tx, pr[0] * f0 + pr[1] * f1 + pr[2] * f2 + pr[3] * f3,
                            yr[0] * f0 + yr[1] * f1 + yr[2] * f2 + yr[3] * f3)
         self.t_us += self.dt_us
+
+    def _force_for(self, pwm: int) -> float:
+        """The thrust curve at `pwm`, remembered (bounded: a PWM is an integer of a few
+        thousand values; anything else only refills the table)."""
+        table = self._force_of_pwm
+        force = table.get(pwm)
+        if force is None:
+            if len(table) >= FORCE_TABLE_MAX:
+                table.clear()
+            force = table[pwm] = self.curve.force_for_pwm(pwm)
+        return force
 
     def _step_reversible_motors(self) -> None:
         """The first-order lag, with a 3D ESC's reversal: a rotor asked for the other side
