@@ -8,7 +8,8 @@ CHECKPOINT_TICKS ticks, so a failure names the first half second that differs. A
 must keep every digest: it may reorder nothing that changes a single bit (unlike
 test_trajectory_reference.py, which allows round-off).
 
-The runs: hovering in GUIDED with a target step (the benchmark's case), REVERSE flights off
+The runs: hovering in GUIDED with a target step (the benchmark's case), the pilot's modes
+in the air with the sticks off centre (STABILIZE, ALT_HOLD, LOITER), REVERSE flights off
 the pipe's underside onto the floor and from the floor up to the pipe, take-off from the
 pipe and LAND on the floor, floor to pipe top, and INSPECT on the pipe with the companion's
 own pipeline streaming frames (a gap in the middle: HOLD and the resume); several seeds, so
@@ -33,7 +34,16 @@ import pytest
 
 from bimppi_link import config
 from bimppi_link.pipeline import InspectionPipeline
-from bimppi_link.protocol import ACTUATOR_GROUP, AUTOPILOT_COMPID, CopterMode, EchoState
+from bimppi_link.protocol import (
+    ACTUATOR_GROUP,
+    AUTOPILOT_COMPID,
+    RC_CHANNEL_PITCH,
+    RC_CHANNEL_ROLL,
+    RC_CHANNEL_THROTTLE,
+    RC_CHANNEL_YAW,
+    CopterMode,
+    EchoState,
+)
 from sitl import config as sim_config
 from sitl.autopilot import ARMING_DELAY_US
 from sitl.headless import vehicle_for
@@ -108,6 +118,31 @@ def hover(seed: int, seconds: float = 3.0) -> dict:
     return rec.result(v)
 
 
+def sticks(seed: int) -> dict:
+    """The pilot's modes in the air, sticks off centre: STABILIZE, ALT_HOLD (climbing),
+    LOITER (flying forward and left), each for 1.5 s."""
+    v = SimVehicle(sim_config.load(), seed, StartState("air", position=(0.0, -2.0, 2.0)))
+    ap = v.autopilot
+    ap.arm(True, v.t_us, force=True)
+    ap.armed_at_us -= ARMING_DELAY_US
+    ap.set_rc({RC_CHANNEL_THROTTLE: 1500})
+    v.spin_up()
+    plan = {0: (CopterMode.STABILIZE, {RC_CHANNEL_ROLL: 1560, RC_CHANNEL_PITCH: 1470,
+                                       RC_CHANNEL_YAW: 1580}),
+            750: (CopterMode.ALT_HOLD, {RC_CHANNEL_THROTTLE: 1800, RC_CHANNEL_ROLL: 1450}),
+            1500: (CopterMode.LOITER, {RC_CHANNEL_THROTTLE: 1300, RC_CHANNEL_PITCH: 1400,
+                                       RC_CHANNEL_ROLL: 1620, RC_CHANNEL_YAW: 1450})}
+    rec = Recorder()
+    for i in _ticks(v, 4.5):
+        if i in plan:
+            mode, rc = plan[i]
+            ap.set_mode(int(mode), v.t_us)
+            ap.set_rc(rc)
+        v.tick()
+        rec.record(v)
+    return rec.result(v)
+
+
 def scripted(name: str, seed: int, seconds: float) -> dict:
     scenario = load(name)
     v = vehicle_for(scenario, seed=seed)
@@ -148,6 +183,7 @@ RUNS: dict[str, Callable[[], dict]] = {
     **{f"hover-guided/seed{s}": (lambda s=s: hover(s)) for s in (0, 1, 2)},
     **{f"top-bottom-end/seed{s}": (lambda s=s: scripted("top-bottom-end", s, 5.0))
        for s in (1, 2)},
+    **{f"pilot-modes/seed{s}": (lambda s=s: sticks(s)) for s in (3, 4)},
     "bottom-top-start/seed1": lambda: scripted("bottom-top-start", 1, 6.0),
     "pipe-to-floor/seed1": lambda: scripted("pipe-to-floor", 1, 15.0),
     "floor-to-pipe/seed2": lambda: scripted("floor-to-pipe", 2, 13.0),
@@ -176,8 +212,7 @@ def test_the_golden_runs_cover_what_they_claim() -> None:
     assert set(golden) == set(RUNS)
     assert {c for g in golden.values() for c in g["contacts"]} == {0, 1, 2}
     modes = {m for g in golden.values() for m in g["modes"]}
-    assert {int(CopterMode.GUIDED), int(CopterMode.LAND), int(CopterMode.REVERSE),
-            int(CopterMode.INSPECT), int(CopterMode.STABILIZE)} <= modes
+    assert {int(m) for m in CopterMode} == modes
     assert all(golden[f"inspect-hold-resume/seed{s}"]["holds"] > 0 for s in (5, 6))
     assert sum(g["reversals"] for g in golden.values()) > 0
     finals = [g["final"] for g in golden.values()]
