@@ -106,6 +106,16 @@ def _stick(pwm: int) -> float:
 
 ARMING_DELAY_US = round(ARMING_DELAY_S * 1e6)
 
+# The members the per-tick path compares with, bound once: looking a member up on its enum
+# class costs CPython 3.11 about 0.2 us, several times the comparison itself.
+_STABILIZE, _ALT_HOLD, _GUIDED, _LOITER, _LAND, _REVERSE, _INSPECT = (
+    CopterMode.STABILIZE, CopterMode.ALT_HOLD, CopterMode.GUIDED, CopterMode.LOITER,
+    CopterMode.LAND, CopterMode.REVERSE, CopterMode.INSPECT)
+_PILOT_ATTITUDE_MODES = (_STABILIZE, _REVERSE)  # the pilot's sticks set the attitude
+_HOLD = EchoState.HOLD
+_REGIME_N, _REGIME_R = Regime.N, Regime.R
+_REGIME_OF_MODE = {int(m): regime_of_mode(m) for m in CopterMode}
+
 
 class Autopilot:
     def __init__(self, res: Resolved) -> None:
@@ -473,7 +483,8 @@ class Autopilot:
         self._last_est = est
         self._check_failsafes(t_us)
         rc = self.channels()
-        if self.mode == CopterMode.INSPECT:
+        mode = self.mode
+        if mode == _INSPECT:
             msg = self.stream.update(t_us)
             if msg is not None:
                 self.text(MAV_SEVERITY_WARNING if "lost" in msg else MAV_SEVERITY_INFO, msg)
@@ -487,9 +498,8 @@ class Autopilot:
             self.land_complete = True
             self.outputs = NEUTRAL4
             return NEUTRAL4
-        mode = self.mode
-        if mode == CopterMode.INSPECT:
-            if self.stream.state == EchoState.HOLD:
+        if mode == _INSPECT:
+            if self.stream.state == _HOLD:
                 out: tuple[int, int, int, int] = self._hold(t_us, est)
             else:
                 self._hold_q = None
@@ -540,12 +550,13 @@ class Autopilot:
     def _land_detect(self, est: Estimate, mode: int) -> None:
         dt = self.tick_dt
         low = abs(self.collective) < 0.6 * self.m * self.g
-        still = abs(est.velocity[2]) < 0.3 and max(abs(r) for r in est.rates) < 0.5
+        r0, r1, r2 = est.rates
+        still = abs(est.velocity[2]) < 0.3 and max(abs(r0), abs(r1), abs(r2)) < 0.5
         if low and still:
             self._land_timer += dt
             if self._land_timer >= LAND_DETECT_S and not self.land_complete:
                 self.land_complete = True
-                if mode == CopterMode.LAND:
+                if mode == _LAND:
                     self._disarm("Land complete, disarming")
         else:
             self._land_timer = 0.0
@@ -560,26 +571,23 @@ class Autopilot:
 
     def _fly(self, mode: int, rc: list[int], est: Estimate) -> tuple[int, int, int, int]:
         dt = self.tick_dt
-        regime = regime_of_mode(mode)
         rc3 = rc[RC_CHANNEL_THROTTLE - 1]
-        roll_in = _stick(rc[RC_CHANNEL_ROLL - 1]) * self.angle_max
-        pitch_ned = _stick(rc[RC_CHANNEL_PITCH - 1]) * self.angle_max
-        yaw_rate = -_stick(rc[RC_CHANNEL_YAW - 1]) * math.radians(self.cfg.pilot_yaw_rate_deg_s)
         q, rates = est.q, est.rates
         w, x, y, z = q
         bzz = 1 - 2 * (x * x + y * y)
         full = 4.0 * self.fmax
-        if mode in (CopterMode.STABILIZE, CopterMode.REVERSE):
+        if mode in _PILOT_ATTITUDE_MODES:
             thr = self._pilot_throttle(rc3)
             if throttle_fraction(rc3) < 0.02:
                 return self._idle(est)
+            roll_in, pitch_ned, yaw_rate = self._attitude_sticks(rc)
             self.yaw_target += yaw_rate * dt
-            inverted = mode == CopterMode.REVERSE
+            inverted = mode == _REVERSE
             qt = quat_from_euler_flu(roll_in + (math.pi if inverted else 0.0), -pitch_ned,
                                      self.yaw_target)
             # angle boost in N only (R: none, as the contract says)
             thrust = -thr * full if inverted else thr * full / max(bzz, 0.5)
-        elif mode == CopterMode.ALT_HOLD:
+        elif mode == _ALT_HOLD:
             s = throttle_fraction(rc3)
             climb = 0.0
             if s > 0.6:
@@ -588,6 +596,7 @@ class Autopilot:
                 climb = (s - 0.4) / 0.4 * self.cfg.pilot_climb_m_s
             if self.land_complete and climb <= 0.0:
                 return self._idle(est)
+            roll_in, pitch_ned, yaw_rate = self._attitude_sticks(rc)
             self.alt_target += climb * dt
             self.alt_target = min(self.alt_target, est.position[2] + 1.0)
             self.alt_target = max(self.alt_target, est.position[2] - 1.0)
@@ -600,7 +609,7 @@ class Autopilot:
         else:  # GUIDED, LOITER, LAND: position hold
             target = self.target or est.position
             v_ff = (0.0, 0.0, 0.0)
-            if mode == CopterMode.LOITER:
+            if mode == _LOITER:
                 s = throttle_fraction(rc3)
                 climb = (s - 0.6) / 0.4 * self.cfg.pilot_climb_m_s if s > 0.6 else \
                     (s - 0.4) / 0.4 * self.cfg.pilot_climb_m_s if s < 0.4 else 0.0
@@ -610,27 +619,44 @@ class Autopilot:
                 vx, vy = c * fwd - sn * left, sn * fwd + c * left
                 target = (target[0] + vx * dt, target[1] + vy * dt, target[2] + climb * dt)
                 self.target = target
-                self.yaw_target += yaw_rate * dt
-            if mode == CopterMode.LAND:
+                self.yaw_target += self._attitude_sticks(rc)[2] * dt
+            landing = mode == _LAND
+            if landing:
                 target = (target[0], target[1], est.position[2])
                 v_ff = (0.0, 0.0, -self.cfg.land_speed_m_s)
             elif self.land_complete and target[2] < est.position[2] + 0.05:
                 return self._idle(est)
-            if self.guided_yaw is not None and mode == CopterMode.GUIDED:
+            if self.guided_yaw is not None and mode == _GUIDED:
                 self.yaw_target = self.guided_yaw
             vref = self.pos.velocity_target(est.position, target, v_ff)
-            if mode == CopterMode.LAND:
+            if landing:
                 vref = (vref[0], vref[1], -self.cfg.land_speed_m_s)
             fx, fy, fz = self.pos.force(est.velocity, vref, dt)
             qt = attitude_from_force(fx, fy, fz, self.yaw_target, False)
             bx, by = 2 * (x * z + w * y), 2 * (y * z - w * x)
             thrust = fx * bx + fy * by + fz * bzz
         tau = self.att.update(q, rates, qt, dt)
-        lo, hi = (0.0, full) if regime == Regime.N else (-full, 0.0)
-        thrust = min(max(thrust, lo), hi)
+        regime = _REGIME_OF_MODE[mode]
+        # thrust clamped into the regime's side: min(max(thrust, lo), hi), written out
+        if regime == _REGIME_N:
+            if thrust < 0.0:
+                thrust = 0.0
+            if full < thrust:
+                thrust = full
+        else:
+            if -full > thrust:
+                thrust = -full
+            if thrust > 0.0:
+                thrust = 0.0
         self.collective = thrust
         mix = self.mixer.mix_flight(regime, thrust, tau[0], tau[1], tau[2])
         return self.alloc.to_outputs(self.curve.pwm_for_forces(mix.forces, regime).pwm)
+
+    def _attitude_sticks(self, rc: list[int]) -> tuple[float, float, float]:
+        """The pilot's roll and pitch (NED) angle targets and yaw rate (FLU), rad, rad/s."""
+        return (_stick(rc[RC_CHANNEL_ROLL - 1]) * self.angle_max,
+                _stick(rc[RC_CHANNEL_PITCH - 1]) * self.angle_max,
+                -_stick(rc[RC_CHANNEL_YAW - 1]) * math.radians(self.cfg.pilot_yaw_rate_deg_s))
 
     def _idle(self, est: Estimate) -> tuple[int, int, int, int]:
         """Ground idle: 1500 on every motor (3D ESCs), controllers relaxed."""
