@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 
 from .config import GainsConfig
-from .physics import quat_mul
 
 D_FILTER_HZ = 20.0  # like ATC_RAT_*_FLTD
 
@@ -25,22 +24,6 @@ Vec3 = tuple[float, float, float]
 
 def _lpf_alpha(dt: float, cutoff_hz: float) -> float:
     return dt / (dt + 1.0 / (2 * math.pi * cutoff_hz)) if dt > 0 else 1.0
-
-
-def quat_conj(q: Quat) -> Quat:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def rotation_vector(q: Quat) -> Vec3:
-    """The rotation vector (axis * angle, angle in [0, pi]) of unit quaternion q."""
-    w, x, y, z = q
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-9:
-        return (2 * x, 2 * y, 2 * z)
-    k = 2.0 * math.atan2(s, w) / s
-    return (k * x, k * y, k * z)
 
 
 def quat_from_matrix_columns(xr: Vec3, yr: Vec3, zr: Vec3) -> Quat:
@@ -62,25 +45,23 @@ def quat_from_matrix_columns(xr: Vec3, yr: Vec3, zr: Vec3) -> Quat:
     return ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
 
 
-def cross(a: Vec3, b: Vec3) -> Vec3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 def attitude_from_force(fx: float, fy: float, fz: float, yaw: float, inverted: bool) -> Quat:
     """Eq. 25: the attitude whose thrust axis carries f_R, heading `yaw` (FLU/NWU sense).
 
     Upright the body z axis points along f_R; inverted (R: thrust along -z_B) against it.
     """
     n = math.sqrt(fx * fx + fy * fy + fz * fz) or 1e-9
-    zr = (fx / n, fy / n, fz / n)
+    z0, z1, z2 = fx / n, fy / n, fz / n
     if inverted:
-        zr = (-zr[0], -zr[1], -zr[2])
-    heading = (math.cos(yaw), math.sin(yaw), 0.0)
-    yr = cross(zr, heading)
-    ny = math.sqrt(yr[0] ** 2 + yr[1] ** 2 + yr[2] ** 2) or 1e-9
-    yr = (yr[0] / ny, yr[1] / ny, yr[2] / ny)
-    xr = cross(yr, zr)  # inverted this is R_z(yaw) R_x(pi): the nose stays on the heading
-    return quat_from_matrix_columns(xr, yr, zr)
+        z0, z1, z2 = -z0, -z1, -z2
+    h0, h1, h2 = math.cos(yaw), math.sin(yaw), 0.0
+    # yr = cross(zr, heading) and xr = cross(yr, zr), written out (this runs every loop)
+    y0, y1, y2 = z1 * h2 - z2 * h1, z2 * h0 - z0 * h2, z0 * h1 - z1 * h0
+    ny = math.sqrt(y0 ** 2 + y1 ** 2 + y2 ** 2) or 1e-9
+    y0, y1, y2 = y0 / ny, y1 / ny, y2 / ny
+    # inverted xr is R_z(yaw) R_x(pi): the nose stays on the heading
+    xr = (y1 * z2 - y2 * z1, y2 * z0 - y0 * z2, y0 * z1 - y1 * z0)
+    return quat_from_matrix_columns(xr, (y0, y1, y2), (z0, z1, z2))
 
 
 class AttitudeController:
@@ -107,13 +88,33 @@ class AttitudeController:
                ff: Vec3 = (0.0, 0.0, 0.0)) -> Vec3:
         """Body torque (FLU, N m) driving q toward q_target."""
         g = self.g
-        ex, ey, ez = rotation_vector(quat_mul(quat_conj(q), q_target))
+        # rotation_vector(quat_mul(quat_conj(q), q_target)), written out: same arithmetic
+        aw, ax, ay, az = q
+        ax, ay, az = -ax, -ay, -az
+        bw, bx, by, bz = q_target
+        w = aw * bw - ax * bx - ay * by - az * bz
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        s = math.sqrt(x * x + y * y + z * z)
+        if s < 1e-9:
+            ex, ey, ez = 2 * x, 2 * y, 2 * z
+        else:
+            k = 2.0 * math.atan2(s, w) / s
+            ex, ey, ez = k * x, k * y, k * z
         kp = g.kp_angle
         lim = g.max_rate_rad_s
+        nlim = -lim
         rx, ry, rz = rates
-        err = (min(lim, max(-lim, kp * ex + ff[0])) - rx,
-               min(lim, max(-lim, kp * ey + ff[1])) - ry,
-               min(lim, max(-lim, kp * ez + ff[2])) - rz)
+        # the rate target min(lim, max(-lim, v)), written out (the builtins' exact choice)
+        v0, v1, v2 = kp * ex + ff[0], kp * ey + ff[1], kp * ez + ff[2]
+        v0 = v0 if v0 > nlim else nlim
+        v1 = v1 if v1 > nlim else nlim
+        v2 = v2 if v2 > nlim else nlim
+        err = ((v0 if v0 < lim else lim) - rx, (v1 if v1 < lim else lim) - ry,
+               (v2 if v2 < lim else lim) - rz)
         last = self._last_err or rates
         self._last_err = rates
         ilim = g.rate_integrator_limit
@@ -156,6 +157,7 @@ class PositionController:
         self.max_speed = max_speed
         self.max_climb = max_climb
         self.max_tilt = max_tilt
+        self._tan_max_tilt = math.tan(max_tilt)
         self._k_dt = -1.0  # the derivative filter's coefficient, kept for the last dt
         self._k = 1.0
         self.reset()
@@ -171,10 +173,12 @@ class PositionController:
         vy = kp * (p_ref[1] - p[1]) + v_ff[1]
         vz = kp * (p_ref[2] - p[2]) + v_ff[2]
         h = math.hypot(vx, vy)
-        if h > self.max_speed:
-            vx, vy = vx * self.max_speed / h, vy * self.max_speed / h
-        vz = max(-self.max_climb, min(self.max_climb, vz))
-        return (vx, vy, vz)
+        top = self.max_speed
+        if h > top:
+            vx, vy = vx * top / h, vy * top / h
+        climb = self.max_climb
+        vz = vz if vz < climb else climb  # max(-climb, min(climb, vz)), written out
+        return (vx, vy, vz if vz > -climb else -climb)
 
     def force(self, v: Vec3, v_ref: Vec3, dt: float) -> Vec3:
         """f_R = m (PID(v_ref - v) + g z_W), horizontal part bounded by the tilt limit."""
@@ -190,9 +194,16 @@ class PositionController:
         # the three axes written out (this runs every autopilot loop); same arithmetic as
         # one loop over i
         ki = g.ki_velocity
-        ii[0] = max(-3.0, min(3.0, ii[0] + ki * e0 * dt))
-        ii[1] = max(-3.0, min(3.0, ii[1] + ki * e1 * dt))
-        ii[2] = max(-3.0, min(3.0, ii[2] + ki * e2 * dt))
+        # max(-3.0, min(3.0, v)), written out (the builtins' exact choice, NaN included)
+        v = ii[0] + ki * e0 * dt
+        v = v if v < 3.0 else 3.0
+        ii[0] = v if v > -3.0 else -3.0
+        v = ii[1] + ki * e1 * dt
+        v = v if v < 3.0 else 3.0
+        ii[1] = v if v > -3.0 else -3.0
+        v = ii[2] + ki * e2 * dt
+        v = v if v < 3.0 else 3.0
+        ii[2] = v if v > -3.0 else -3.0
         if dt > 0:
             d0, d1, d2 = -(v0 - last[0]) / dt, -(v1 - last[1]) / dt, -(v2 - last[2]) / dt
         else:
@@ -201,12 +212,13 @@ class PositionController:
         dd[1] += k * (d1 - dd[1])
         dd[2] += k * (d2 - dd[2])
         kp, kd = g.kp_velocity, g.kd_velocity
-        a = [kp * e0 + ii[0] + kd * dd[0], kp * e1 + ii[1] + kd * dd[1],
-             kp * e2 + ii[2] + kd * dd[2]]
-        az = a[2] + self.grav
-        az = max(0.2 * self.grav, az)
-        hmax = az * math.tan(self.max_tilt)
-        h = math.hypot(a[0], a[1])
+        a0, a1 = kp * e0 + ii[0] + kd * dd[0], kp * e1 + ii[1] + kd * dd[1]
+        az = kp * e2 + ii[2] + kd * dd[2] + self.grav
+        least = 0.2 * self.grav
+        az = az if az > least else least  # max(least, az)
+        hmax = az * self._tan_max_tilt
+        h = math.hypot(a0, a1)
         if h > hmax:
-            a[0], a[1] = a[0] * hmax / h, a[1] * hmax / h
-        return (self.m * a[0], self.m * a[1], self.m * az)
+            a0, a1 = a0 * hmax / h, a1 * hmax / h
+        m = self.m
+        return (m * a0, m * a1, m * az)
