@@ -14,7 +14,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from .config import EstimatorConfig
-from .physics import Physics, ardupilot_euler, quat_mul
+from .physics import Physics
 
 TWO_PI = 2.0 * math.pi
 
@@ -53,9 +53,27 @@ class Estimator:
         self._bias_q = small_rotation(br, -bp, -byaw)
         self._rate_bias = cfg.rate_bias_rad_s
 
-    def _normals(self) -> tuple[float, ...]:
-        """Twelve standard normal draws (Box-Muller, scalar: random.gauss is slower;
-        unrolled, with the math functions bound locally: this runs once per tick)."""
+    def restart(self, phys: Physics) -> None:
+        """Forget the delay line and start it at the physics' present state (the vehicle
+        was placed somewhere new)."""
+        self._buf.clear()
+        self.record(phys)
+
+    def record(self, phys: Physics) -> None:
+        self._buf.append((phys.t_us, phys.q, phys.wx, phys.wy, phys.wz, phys.px, phys.py,
+                          phys.pz, phys.vx, phys.vy, phys.vz))
+
+    def estimate(self) -> Estimate:
+        """The estimate issued now: the oldest sample in the delay line, with errors.
+
+        Written out, as it runs once per tick: twelve N(0, 1) draws (scalar Box-Muller,
+        random.gauss is slower; always drawn, so the stream stays aligned), the noise and
+        bias rotations (small_rotation, physics.quat_mul) and ardupilot_euler, with the
+        same arithmetic in the same order."""
+        buf = self._buf
+        t_us = buf[-1][0]
+        _, q, wx, wy, wz, px, py, pz, vx, vy, vz = buf[0]
+        c = self.cfg
         rnd, log, sqrt, cos, sin = self._rng.random, math.log, math.sqrt, math.cos, math.sin
         r0 = sqrt(-2.0 * log(1.0 - rnd()))
         a0 = TWO_PI * rnd()
@@ -69,38 +87,38 @@ class Estimator:
         a4 = TWO_PI * rnd()
         r5 = sqrt(-2.0 * log(1.0 - rnd()))
         a5 = TWO_PI * rnd()
-        return (r0 * cos(a0), r0 * sin(a0), r1 * cos(a1), r1 * sin(a1), r2 * cos(a2),
-                r2 * sin(a2), r3 * cos(a3), r3 * sin(a3), r4 * cos(a4), r4 * sin(a4),
-                r5 * cos(a5), r5 * sin(a5))
-
-    def restart(self, phys: Physics) -> None:
-        """Forget the delay line and start it at the physics' present state (the vehicle
-        was placed somewhere new)."""
-        self._buf.clear()
-        self.record(phys)
-
-    def record(self, phys: Physics) -> None:
-        self._buf.append((phys.t_us, phys.q, phys.wx, phys.wy, phys.wz, phys.px, phys.py,
-                          phys.pz, phys.vx, phys.vy, phys.vz))
-
-    def estimate(self) -> Estimate:
-        """The estimate issued now: the oldest sample in the delay line, with errors."""
-        t_us = self._buf[-1][0]
-        _, q, wx, wy, wz, px, py, pz, vx, vy, vz = self._buf[0]
-        c = self.cfg
-        n = self._normals()  # 12 N(0, 1) draws, always drawn: the stream stays aligned
+        qw, qx, qy, qz = q
         sa = c.attitude_noise_rad
         if sa > 0:
-            q = quat_mul(q, small_rotation(sa * n[0], sa * n[1], sa * n[2]))
-        q = quat_mul(q, self._bias_q)
+            ex, ey, ez = sa * (r0 * cos(a0)), sa * (r0 * sin(a0)), sa * (r1 * cos(a1))
+            half = 0.5 * sqrt(ex * ex + ey * ey + ez * ez)
+            if half < 1e-12:
+                bw, bx, by, bz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
+            else:
+                k = sin(half) / (2 * half)
+                bw, bx, by, bz = cos(half), ex * k, ey * k, ez * k
+            qw, qx, qy, qz = (qw * bw - qx * bx - qy * by - qz * bz,
+                              qw * bx + qx * bw + qy * bz - qz * by,
+                              qw * by - qx * bz + qy * bw + qz * bx,
+                              qw * bz + qx * by - qy * bx + qz * bw)
+        bw, bx, by, bz = self._bias_q
+        w = qw * bw - qx * bx - qy * by - qz * bz
+        x = qw * bx + qx * bw + qy * bz - qz * by
+        y = qw * by - qx * bz + qy * bw + qz * bx
+        z = qw * bz + qx * by - qy * bx + qz * bw
         sr = c.rate_noise_rad_s
         bp, bq, br = self._rate_bias
-        p = wx + bp + sr * n[3]
-        qq = -wy + bq + sr * n[4]
-        r = -wz + br + sr * n[5]
+        p = wx + bp + sr * (r1 * sin(a1))
+        qq = -wy + bq + sr * (r2 * cos(a2))
+        r = -wz + br + sr * (r2 * sin(a2))
         sp, sv = c.position_noise_m, c.velocity_noise_m_s
-        px, py, pz = px + sp * n[6], py + sp * n[7], pz + sp * n[8]
-        vx, vy, vz = vx + sv * n[9], vy + sv * n[10], vz + sv * n[11]
-        roll, pitch, yaw = ardupilot_euler(q)
-        return Estimate(t_us, q, (p, -qq, -r), (px, py, pz), (vx, vy, vz), roll, pitch, yaw,
-                        p, qq, r)
+        px, py, pz = px + sp * (r3 * cos(a3)), py + sp * (r3 * sin(a3)), pz + sp * (r4 * cos(a4))
+        vx, vy, vz = vx + sv * (r4 * sin(a4)), vy + sv * (r5 * cos(a5)), vz + sv * (r5 * sin(a5))
+        # ardupilot_euler(w, x, y, z)
+        r20 = 2 * (x * z - w * y)
+        r20 = r20 if r20 < 1.0 else 1.0  # max(-1.0, min(1.0, r20)), written out
+        roll = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(r20 if r20 > -1.0 else -1.0)
+        yaw = math.atan2(-(2 * (x * y + w * z)), 1 - 2 * (y * y + z * z))
+        return Estimate(t_us, (w, x, y, z), (p, -qq, -r), (px, py, pz), (vx, vy, vz), roll,
+                        pitch, yaw, p, qq, r)
