@@ -112,6 +112,23 @@ def _sign(x: float) -> int:
 class Physics:
     """The simulated world. `step(pwm)` advances one fixed step with the outputs applied."""
 
+    # Slots: with more than 30 attributes an instance loses CPython's shared-key layout and
+    # every attribute access of the step goes through a dict lookup.
+    __slots__ = (
+        "J", "_alpha", "_capture_armed", "_fcmd", "_force_of_pwm", "_last_roll",
+        "_output_of_motor", "_pitch_row", "_pwm", "_reversal_left", "_reversal_steps",
+        "_rng", "_roll_row", "_yaw_row", "alloc", "ang_drag", "arm_radius", "capture_cos",
+        "capture_rate", "capture_speed", "captures", "contact", "crash_speed", "crashes",
+        "curve", "dist_amp", "dist_shift", "drag", "dt", "dt_us", "events", "fall_offs",
+        "floor_inverted", "floor_z", "forces", "g", "gravity_moment", "h_bottom", "h_top",
+        "ixx", "iyy", "izz", "last_disturbance", "last_touchdown_speed", "m", "mu",
+        "normal_force", "phi", "phi_dot", "pipe_enabled", "pipe_heading", "pipe_radius",
+        "pipe_strikes", "pipe_x_hi", "pipe_x_lo", "pipe_y", "pipe_z", "px", "py", "pz",
+        "q", "r", "releases", "res", "restitution", "reversals", "roll_unwrapped",
+        "settle_cos", "spin", "t_us", "touchdowns", "viscous", "vx", "vy", "vz", "wx",
+        "wy", "wz",
+    )
+
     def __init__(self, res: Resolved, seed: int = 0) -> None:
         self.res = res
         cfg = res.sim
