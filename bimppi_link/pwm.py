@@ -40,14 +40,17 @@ class ThrustCurve:
         self.deadband = float(deadband_us)
         self.expo = expo
         self._span = PWM_HALF_RANGE - self.deadband
+        # the inverse curve's constant parts, once (the same values the formula computes)
+        a = 1.0 - expo
+        self._minus_a, self._a_squared = -a, a * a
+        self._four_e, self._two_e = 4.0 * expo, 2.0 * expo
 
     def throttle_for_fraction(self, fraction: float) -> float:
         """Inverse of the expo curve: t with (1 - e) t + e t^2 = fraction, fraction in [0, 1]."""
-        e = self.expo
-        if e <= 1e-9:
+        if self.expo <= 1e-9:
             return fraction
-        a = 1.0 - e
-        return (-a + math.sqrt(a * a + 4.0 * e * fraction)) / (2.0 * e)
+        return (self._minus_a + math.sqrt(self._a_squared + self._four_e * fraction)) \
+            / self._two_e
 
     def pwm_offset(self, force: float) -> float:
         """Microseconds from 1500 (signed, not rounded, not clamped) for a force in N."""
@@ -56,12 +59,11 @@ class ThrustCurve:
             return 0.0
         if fraction > 1.0:
             fraction = 1.0
-        e = self.expo
-        if e <= 1e-9:
+        if self.expo <= 1e-9:
             t = fraction
         else:  # throttle_for_fraction, inlined: this runs four times per sample
-            a = 1.0 - e
-            t = (-a + math.sqrt(a * a + 4.0 * e * fraction)) / (2.0 * e)
+            t = (self._minus_a + math.sqrt(self._a_squared + self._four_e * fraction)) \
+                / self._two_e
         offset = self.deadband + self._span * t
         return offset if force > 0.0 else -offset
 
@@ -79,10 +81,26 @@ class ThrustCurve:
         """Integer PWM per motor, always inside the regime's range."""
         lo, hi = PWM_RANGE[regime]
         out: list[int] = []
-        isfinite, floor, offset = math.isfinite, math.floor, self.pwm_offset
+        isfinite, floor, sqrt = math.isfinite, math.floor, math.sqrt
+        fmax, deadband, span = self.max_force, self.deadband, self._span
+        linear = self.expo <= 1e-9
+        minus_a, a_squared, four_e, two_e = (self._minus_a, self._a_squared, self._four_e,
+                                             self._two_e)
         for force in forces:
             if not isfinite(force):
                 return PwmOutput(NEUTRAL_OUTPUT, True)
-            value = floor(PWM_NEUTRAL + offset(force) + 0.5)
+            # pwm_offset(force), inlined: this runs four times per sample
+            fraction = abs(force) / fmax
+            if fraction <= 0.0:
+                offset = 0.0
+            else:
+                if fraction > 1.0:
+                    fraction = 1.0
+                t = fraction if linear else (minus_a + sqrt(a_squared + four_e * fraction)) \
+                    / two_e
+                offset = deadband + span * t
+                if not force > 0.0:
+                    offset = -offset
+            value = floor(PWM_NEUTRAL + offset + 0.5)
             out.append(lo if value < lo else hi if value > hi else value)
         return PwmOutput(tuple(out), False)  # type: ignore[arg-type]
