@@ -40,6 +40,7 @@ class Contact(IntEnum):
 
 
 _PIPE, _FLOOR = Contact.PIPE, Contact.FLOOR  # bound once: the step compares every time
+_PI, _TWO_PI = math.pi, 2 * math.pi
 # N: every motor below this counts as stopped (a lag decays toward zero, never to it)
 MOTORS_STOPPED_N = 1e-3
 FORCE_TABLE_MAX = 4096  # PWM values whose thrust is remembered (a 3D ESC uses ~1000)
@@ -116,7 +117,7 @@ class Physics:
     # every attribute access of the step goes through a dict lookup.
     __slots__ = (
         "J", "_alpha", "_capture_armed", "_fcmd", "_force_of_pwm", "_last_roll",
-        "_output_of_motor", "_pitch_row", "_pwm", "_reversal_left", "_reversal_steps",
+        "_output_of_motor", "_pitch_row", "_plain_lag", "_pwm", "_reversal_left", "_reversal_steps",
         "_rng", "_roll_row", "_yaw_row", "alloc", "ang_drag", "arm_radius", "capture_cos",
         "capture_rate", "capture_speed", "captures", "contact", "crash_speed", "crashes",
         "curve", "dist_amp", "dist_shift", "drag", "dt", "dt_us", "events", "fall_offs",
@@ -193,6 +194,7 @@ class Physics:
         self.reversals = 0  # reversals completed (rotor stopped and restarted the other way)
         self._pwm: tuple[int, ...] = ()
         self._fcmd = (0.0, 0.0, 0.0, 0.0)
+        self._plain_lag = self._lag_is_plain()  # see step
         self.phi = 0.0  # on the pipe: the generalised coordinate (unwrapped)
         self.phi_dot = 0.0
         self.pipe_heading = 0.0  # 0 or pi: body x along +x or -x of the world
@@ -253,29 +255,20 @@ class Physics:
                                   self._force_for(p2), self._force_for(p3))
             self._fcmd = (f0, f1, f2, f3)
             self._pwm = pwm
-        if self._reversal_steps:
-            fc, spin = self._fcmd, self.spin
-            if fc[0] * spin[0] > 0.0 and fc[1] * spin[1] > 0.0 and fc[2] * spin[2] > 0.0 \
-                    and fc[3] * spin[3] > 0.0 and not any(self._reversal_left):
-                # the common case: every rotor asked for the side it turns, nothing to
-                # reverse: the plain lag (what the general loop below does for it)
-                a = self._alpha
-                f = self.forces
-                f[0] += a * (fc[0] - f[0])
-                f[1] += a * (fc[1] - f[1])
-                f[2] += a * (fc[2] - f[2])
-                f[3] += a * (fc[3] - f[3])
-            else:
-                self._step_reversible_motors()
-        else:
+            self._plain_lag = self._lag_is_plain()
+        f = self.forces
+        if self._plain_lag:
+            # the plain lag (what _step_reversible_motors does when nothing reverses)
             a = self._alpha
-            f = self.forces
-            fc = self._fcmd
-            f[0] += a * (fc[0] - f[0])
-            f[1] += a * (fc[1] - f[1])
-            f[2] += a * (fc[2] - f[2])
-            f[3] += a * (fc[3] - f[3])
-        f0, f1, f2, f3 = self.forces
+            c0, c1, c2, c3 = self._fcmd
+            f0 = f[0] = f[0] + a * (c0 - f[0])
+            f1 = f[1] = f[1] + a * (c1 - f[1])
+            f2 = f[2] = f[2] + a * (c2 - f[2])
+            f3 = f[3] = f[3] + a * (c3 - f[3])
+        else:
+            self._step_reversible_motors()
+            self._plain_lag = self._lag_is_plain()
+            f0, f1, f2, f3 = f
         thrust = f0 + f1 + f2 + f3
         rr, pr, yr = self._roll_row, self._pitch_row, self._yaw_row
         tx = rr[0] * f0 + rr[1] * f1 + rr[2] * f2 + rr[3] * f3
@@ -290,6 +283,16 @@ class Physics:
             self._step_air(thrust, tx, pr[0] * f0 + pr[1] * f1 + pr[2] * f2 + pr[3] * f3,
                            yr[0] * f0 + yr[1] * f1 + yr[2] * f2 + yr[3] * f3)
         self.t_us += self.dt_us
+
+    def _lag_is_plain(self) -> bool:
+        """True while the motors need no reversal logic: no reversal modelled, or every
+        rotor asked for the side it turns and none reversing. Only a new command or the
+        reversal step change that, so the step asks this only then."""
+        if not self._reversal_steps:
+            return True
+        fc, spin = self._fcmd, self.spin
+        return fc[0] * spin[0] > 0.0 and fc[1] * spin[1] > 0.0 and fc[2] * spin[2] > 0.0 \
+            and fc[3] * spin[3] > 0.0 and not any(self._reversal_left)
 
     def _force_for(self, pwm: int) -> float:
         """The thrust curve at `pwm`, remembered (bounded: a PWM is an integer of a few
@@ -455,26 +458,27 @@ class Physics:
             ny = w * dy - x * dz + y * dw + z * dx
             nz = w * dz + x * dy - y * dx + z * dw
             n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            self.q = (nw * n, nx * n, ny * n, nz * n)
+            w, x, y, z = nw * n, nx * n, ny * n, nz * n
+            self.q = (w, x, y, z)
         # the unwrapped roll follows the attitude (the shortest way from the last roll)
-        w, x, y, z = self.q
-        roll = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+        bzz = 1 - 2 * (x * x + y * y)  # body z's world z component, new attitude
+        roll = math.atan2(2 * (y * z + w * x), bzz)
         delta = roll - self._last_roll
-        if delta > math.pi:
-            delta -= 2 * math.pi
-        elif delta < -math.pi:
-            delta += 2 * math.pi
+        if delta > _PI:
+            delta -= _TWO_PI
+        elif delta < -_PI:
+            delta += _TWO_PI
         self.roll_unwrapped += delta
         self._last_roll = roll
-        self._check_contacts()
+        self._check_contacts(bzz)
 
     # --- contacts -----------------------------------------------------------------------
-    def _check_contacts(self) -> None:
-        _, x, y, _ = self.q
-        bzz = 1 - 2 * (x * x + y * y)
+    def _check_contacts(self, bzz: float) -> None:
+        """After a free-flight step; bzz: body z's world z component."""
         # floor: the lowest point of the gear that faces it, or of the frame when tipped
         reach = self.h_bottom * bzz if bzz >= 0.0 else -self.h_top * bzz
-        side = self.arm_radius * math.sqrt(max(0.0, 1.0 - bzz * bzz))
+        tilt = 1.0 - bzz * bzz
+        side = self.arm_radius * math.sqrt(tilt if tilt > 0.0 else 0.0)  # max(0.0, tilt)
         if side > reach:
             reach = side
         if self.pz - reach <= self.floor_z:

@@ -16,7 +16,7 @@ from sitl_helpers import make_physics
 from sitl import config as sim_config
 from sitl import control
 from sitl.config import Resolved
-from sitl.physics import FORCE_TABLE_MAX, quat_mul
+from sitl.physics import FORCE_TABLE_MAX, Physics, quat_mul
 
 PWM = st.one_of(st.integers(0, 3000), st.floats(500.0, 2500.0, allow_nan=False))
 
@@ -184,3 +184,31 @@ def test_the_position_controller_is_its_former_self(steps, dt) -> None:
 def test_the_attitude_from_a_force_is_its_former_self(fx, fy, fz, yaw, inverted) -> None:
     assert _same_all(control.attitude_from_force(fx, fy, fz, yaw, inverted),
                      _ref_attitude_from_force(fx, fy, fz, yaw, inverted))
+
+
+class _AsksEveryStep(Physics):
+    """The motor lag deciding plain or reversing at every step, as before the flag."""
+
+    def step(self, pwm: tuple[int, ...]) -> None:
+        if pwm == self._pwm:
+            self._plain_lag = self._lag_is_plain()
+        super().step(pwm)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.tuples(PWM, PWM, PWM, PWM), st.integers(1, 60)), min_size=1,
+                max_size=10))
+def test_the_plain_lag_flag_decides_as_the_condition_at_every_step(commands) -> None:
+    """Commands across neutral, held for a few steps (reversals start, finish and are
+    called off): the flag kept between commands gives the same motors as asking anew."""
+    res = Resolved.of(sim_config.load())
+    fast, slow = Physics(res, 1), _AsksEveryStep(res, 1)
+    for p in (fast, slow):
+        p.place_in_air((0.0, -2.0, 1e6))
+    for pwm, steps in commands:
+        for _ in range(steps):
+            fast.step(pwm)
+            slow.step(pwm)
+            assert _same_all(fast.forces, slow.forces)
+            assert fast.spin == slow.spin and fast._reversal_left == slow._reversal_left
+    assert fast.reversals == slow.reversals
