@@ -200,7 +200,7 @@ class Mixer:
         isfinite = math.isfinite
         if not (isfinite(thrust) and isfinite(roll) and isfinite(pitch) and isfinite(yaw)):
             return MixResult(ZERO_FORCES, 0.0, True, fault=True)
-        lo, hi = self.force_range(regime)
+        lo, hi = self._force_ranges[regime]  # force_range(regime), without the call
         width = hi - lo
         saturated = False
         rc, pc, yc, tc = self._roll_col, self._pitch_col, self._yaw_col, self._thrust_col

@@ -118,6 +118,19 @@ _REGIME_OF_MODE = {int(m): regime_of_mode(m) for m in CopterMode}
 
 
 class Autopilot:
+    # Slots: with more than 30 attributes an instance loses CPython's shared-key layout and
+    # every attribute access of the loop goes through a dict lookup.
+    __slots__ = (
+        "_hold_q", "_hold_roll", "_hold_since_us", "_hold_text_us", "_hold_thrust",
+        "_land_timer", "_last_est", "_motor_of_output", "_next_battery_check_us",
+        "_next_gcs_check_us", "_override", "_override_us", "_rc_last_good", "alloc",
+        "alt_target", "angle_max", "armed", "armed_at_us", "att", "battery", "cfg",
+        "collective", "curve", "failsafe_settings", "fmax", "g", "gcs_watch", "guided_yaw",
+        "hold_att", "hover", "land_complete", "m", "mixer", "mode", "mode_changed",
+        "outputs", "pos", "rc", "rc_lost", "res", "stream", "sysid", "t_us", "target",
+        "texts", "tick_dt", "yaw_target",
+    )
+
     def __init__(self, res: Resolved) -> None:
         self.res = res
         ap = res.sim.autopilot
@@ -129,6 +142,8 @@ class Autopilot:
         # What the autopilot believes about its motors (its parameters), not the sim's truth.
         self.fmax = v.max_motor_force_n
         self.alloc = Allocation.from_vehicle(v)
+        # the output each channel takes from (Allocation.to_outputs' permutation, inverted)
+        self._motor_of_output = tuple(self.alloc.output_of_motor.index(i) for i in range(4))
         self.mixer = Mixer(self.alloc, self.fmax)
         self.curve = ThrustCurve(self.fmax, res.airframe.pwm.deadband_us,
                                  res.airframe.pwm.thrust_expo)
@@ -650,7 +665,9 @@ class Autopilot:
                 thrust = 0.0
         self.collective = thrust
         mix = self.mixer.mix_flight(regime, thrust, tau[0], tau[1], tau[2])
-        return self.alloc.to_outputs(self.curve.pwm_for_forces(mix.forces, regime).pwm)
+        pwm = self.curve.pwm_for_forces(mix.forces, regime).pwm
+        m0, m1, m2, m3 = self._motor_of_output  # Allocation.to_outputs, written out
+        return (pwm[m0], pwm[m1], pwm[m2], pwm[m3])
 
     def _attitude_sticks(self, rc: list[int]) -> tuple[float, float, float]:
         """The pilot's roll and pitch (NED) angle targets and yaw rate (FLU), rad, rad/s."""

@@ -15,6 +15,7 @@ from sitl_helpers import make_physics
 
 from sitl import config as sim_config
 from sitl import control
+from sitl.autopilot import Autopilot
 from sitl.config import Resolved
 from sitl.physics import FORCE_TABLE_MAX, Physics, quat_mul
 
@@ -212,3 +213,11 @@ def test_the_plain_lag_flag_decides_as_the_condition_at_every_step(commands) -> 
             assert _same_all(fast.forces, slow.forces)
             assert fast.spin == slow.spin and fast._reversal_left == slow._reversal_left
     assert fast.reversals == slow.reversals
+
+
+@given(st.tuples(PWM, PWM, PWM, PWM))
+def test_the_autopilots_written_out_permutation_is_allocation_to_outputs(values) -> None:
+    ap = Autopilot(Resolved.of(sim_config.load()))
+    assert ap.alloc.output_of_motor != (0, 1, 2, 3)  # a real permutation (the X quad's)
+    m0, m1, m2, m3 = ap._motor_of_output
+    assert (values[m0], values[m1], values[m2], values[m3]) == ap.alloc.to_outputs(values)
