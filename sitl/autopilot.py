@@ -496,7 +496,8 @@ class Autopilot:
         """One autopilot loop at time t_us with the EKF estimate `est`; returns SERVO1..4."""
         self.t_us = t_us
         self._last_est = est
-        self._check_failsafes(t_us)
+        if t_us >= self._next_gcs_check_us or t_us >= self._next_battery_check_us:
+            self._check_failsafes(t_us)  # only when one of its scheduler slots is due
         rc = self.channels()
         mode = self.mode
         if mode == _INSPECT:

@@ -117,10 +117,11 @@ class Physics:
     # every attribute access of the step goes through a dict lookup.
     __slots__ = (
         "J", "_alpha", "_capture_armed", "_fcmd", "_force_of_pwm", "_last_roll",
-        "_output_of_motor", "_pitch_row", "_plain_lag", "_pwm", "_reversal_left", "_reversal_steps",
-        "_rng", "_roll_row", "_yaw_row", "alloc", "ang_drag", "arm_radius", "capture_cos",
-        "capture_rate", "capture_speed", "captures", "contact", "crash_speed", "crashes",
-        "curve", "dist_amp", "dist_shift", "drag", "dt", "dt_us", "events", "fall_offs",
+        "_output_of_motor", "_pitch_row", "_plain_lag", "_pwm", "_r_squared",
+        "_rearm_r_squared", "_reversal_left", "_reversal_steps", "_rng", "_roll_row",
+        "_yaw_row", "alloc", "ang_drag", "arm_radius", "capture_cos", "capture_rate",
+        "capture_speed", "captures", "contact", "crash_speed", "crashes", "curve",
+        "dist_amp", "dist_shift", "drag", "dt", "dt_us", "events", "fall_offs",
         "floor_inverted", "floor_z", "forces", "g", "gravity_moment", "h_bottom", "h_top",
         "ixx", "iyy", "izz", "last_disturbance", "last_touchdown_speed", "m", "mu",
         "normal_force", "phi", "phi_dot", "pipe_enabled", "pipe_heading", "pipe_radius",
@@ -160,6 +161,8 @@ class Physics:
         self.pipe_x_lo = p.center_x_m - p.length_m / 2
         self.pipe_x_hi = p.center_x_m + p.length_m / 2
         self.r = res.com_to_axis
+        # the gear touches the pipe inside r; a release re-arms the capture 1 cm beyond
+        self._r_squared, self._rearm_r_squared = self.r * self.r, (self.r + 0.01) ** 2
         self.pipe_radius = p.diameter_m / 2
         self.J = self.m * self.r ** 2 + self.ixx
         self.gravity_moment = GRAVITY_SIGN_COM_ABOVE_AXIS * self.m * self.g * self.r
@@ -435,9 +438,9 @@ class Physics:
         vx += dt * (thrust * bzx - drag * vx) / m
         vy += dt * (thrust * bzy - drag * vy) / m
         vz += dt * ((thrust * bzz - drag * vz) / m - self.g)
-        self.px += dt * vx
-        self.py += dt * vy
-        self.pz += dt * vz
+        self.px = px = self.px + dt * vx
+        self.py = py = self.py + dt * vy
+        self.pz = pz = self.pz + dt * vz
         self.vx, self.vy, self.vz = vx, vy, vz
         # Euler's equations in the body frame
         ixx, iyy, izz = self.ixx, self.iyy, self.izz
@@ -470,38 +473,34 @@ class Physics:
             delta += _TWO_PI
         self.roll_unwrapped += delta
         self._last_roll = roll
-        self._check_contacts(bzz)
-
-    # --- contacts -----------------------------------------------------------------------
-    def _check_contacts(self, bzz: float) -> None:
-        """After a free-flight step; bzz: body z's world z component."""
+        # --- contacts (written in: this runs every free-flight step) ---
         # floor: the lowest point of the gear that faces it, or of the frame when tipped
         reach = self.h_bottom * bzz if bzz >= 0.0 else -self.h_top * bzz
         tilt = 1.0 - bzz * bzz
         side = self.arm_radius * math.sqrt(tilt if tilt > 0.0 else 0.0)  # max(0.0, tilt)
         if side > reach:
             reach = side
-        if self.pz - reach <= self.floor_z:
+        if pz - reach <= self.floor_z:
             self._touch_floor(bzz)
             return
-        if not self.pipe_enabled or not self.pipe_x_lo <= self.px <= self.pipe_x_hi:
+        if not self.pipe_enabled or not self.pipe_x_lo <= px <= self.pipe_x_hi:
             self._capture_armed = True
             return
-        dy = self.py - self.pipe_y
-        dz = self.pz - self.pipe_z
+        dy = py - self.pipe_y
+        dz = pz - self.pipe_z
         rho2 = dy * dy + dz * dz
-        r = self.r
-        if rho2 > r * r:
-            if rho2 > (r + 0.01) ** 2:
+        if rho2 > self._r_squared:
+            if rho2 > self._rearm_r_squared:
                 self._capture_armed = True
             return
         rho = math.sqrt(rho2) or 1e-9
         uy, uz = dy / rho, dz / rho
-        v_radial = self.vy * uy + self.vz * uz
+        v_radial = vy * uy + vz * uz
         if v_radial >= 0.0 and not self._capture_armed:
             return  # just released, moving away
         self._touch_pipe(rho, uy, uz, v_radial)
 
+    # --- contacts -----------------------------------------------------------------------
     def _touch_pipe(self, rho: float, uy: float, uz: float, v_radial: float) -> None:
         w, x, y, z = self.q
         bzy = 2 * (y * z - w * x)
