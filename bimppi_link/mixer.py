@@ -34,6 +34,26 @@ ZERO_FORCES = (0.0, 0.0, 0.0, 0.0)
 ALL_REVERSE: Sides = (False, False, False, False)
 
 
+def _bounds4(a: float, b: float, c: float, d: float) -> tuple[float, float]:
+    """(min(a, b, c, d), max(a, b, c, d)) with the builtins' exact choice (the first
+    extreme; NaN as it compares), at a fraction of their cost: CPython 3.11 parses
+    keywords on every min/max call."""
+    low = high = a
+    if b < low:
+        low = b
+    if b > high:
+        high = b
+    if c < low:
+        low = c
+    if c > high:
+        high = c
+    if d < low:
+        low = d
+    if d > high:
+        high = d
+    return low, high
+
+
 class Mixer:
     def __init__(self, allocation: Allocation, max_motor_force: float) -> None:
         inv = allocation.inverse
@@ -208,20 +228,23 @@ class Mixer:
         rp1 = roll * rc[1] + pitch * pc[1]
         rp2 = roll * rc[2] + pitch * pc[2]
         rp3 = roll * rc[3] + pitch * pc[3]
-        spread = max(rp0, rp1, rp2, rp3) - min(rp0, rp1, rp2, rp3)
+        low, high = _bounds4(rp0, rp1, rp2, rp3)
+        spread = high - low
         if spread > width:  # roll and pitch alone do not fit: scale them down together
             k = width / spread
             rp0, rp1, rp2, rp3 = rp0 * k, rp1 * k, rp2 * k, rp3 * k
             saturated = True
         y0, y1, y2, y3 = yaw * yc[0], yaw * yc[1], yaw * yc[2], yaw * yc[3]
         d0, d1, d2, d3 = rp0 + y0, rp1 + y1, rp2 + y2, rp3 + y3
-        if max(d0, d1, d2, d3) - min(d0, d1, d2, d3) > width:
+        low, high = _bounds4(d0, d1, d2, d3)
+        if high - low > width:
             # Reduce yaw only, as far as needed (roll and pitch already fit).
             lo_s, hi_s = 0.0, 1.0
             for _ in range(30):
                 mid = 0.5 * (lo_s + hi_s)
                 t0, t1, t2, t3 = rp0 + mid * y0, rp1 + mid * y1, rp2 + mid * y2, rp3 + mid * y3
-                if max(t0, t1, t2, t3) - min(t0, t1, t2, t3) <= width:
+                low, high = _bounds4(t0, t1, t2, t3)
+                if high - low <= width:
                     lo_s = mid
                 else:
                     hi_s = mid
@@ -231,7 +254,7 @@ class Mixer:
         # motor) until all are in range; the differential is kept.
         f0, f1 = thrust * tc[0] + d0, thrust * tc[1] + d1
         f2, f3 = thrust * tc[2] + d2, thrust * tc[3] + d3
-        low, high = min(f0, f1, f2, f3), max(f0, f1, f2, f3)
+        low, high = _bounds4(f0, f1, f2, f3)
         shift = (lo - low if low < lo else 0.0) + (hi - high if high > hi else 0.0)
         if shift != 0.0:
             saturated = True

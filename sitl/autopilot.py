@@ -567,7 +567,13 @@ class Autopilot:
         dt = self.tick_dt
         low = abs(self.collective) < 0.6 * self.m * self.g
         r0, r1, r2 = est.rates
-        still = abs(est.velocity[2]) < 0.3 and max(abs(r0), abs(r1), abs(r2)) < 0.5
+        # max(|r0|, |r1|, |r2|) < 0.5, the builtin's choice written out (every tick)
+        fastest = abs(r0)
+        if abs(r1) > fastest:
+            fastest = abs(r1)
+        if abs(r2) > fastest:
+            fastest = abs(r2)
+        still = abs(est.velocity[2]) < 0.3 and fastest < 0.5
         if low and still:
             self._land_timer += dt
             if self._land_timer >= LAND_DETECT_S and not self.land_complete:

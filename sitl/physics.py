@@ -342,7 +342,13 @@ class Physics:
         The random stream is drawn either way, so a run stays the same draw by draw."""
         d = self.dist_amp * (self._rng.random() - 0.5) + self.dist_shift
         f0, f1, f2, f3 = self.forces
-        if max(abs(f0), abs(f1), abs(f2), abs(f3)) <= MOTORS_STOPPED_N:
+        # max(|f0|, |f1|, |f2|, |f3|) <= MOTORS_STOPPED_N, the builtin's choice written out
+        # (this runs every step on the pipe)
+        largest = abs(f0)
+        for f in (abs(f1), abs(f2), abs(f3)):
+            if f > largest:
+                largest = f
+        if largest <= MOTORS_STOPPED_N:
             d = 0.0
         self.last_disturbance = d
         return d

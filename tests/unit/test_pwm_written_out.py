@@ -1,5 +1,6 @@
-"""ThrustCurve's per-sample paths (the PWM map inlined for speed, the inverse curve's
-constants kept) give exactly what the one-force definitions give, on any input."""
+"""The mixer's and ThrustCurve's per-sample paths (the PWM map inlined for speed, the
+inverse curve's constants kept, min/max written out) give exactly what the definitions
+they replace give, on any input."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import struct
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bimppi_link.mixer import _bounds4
 from bimppi_link.protocol import PWM_NEUTRAL, PWM_RANGE, Regime
 from bimppi_link.pwm import ThrustCurve
 
@@ -52,3 +54,13 @@ def test_the_inverse_curve_is_the_quadratic_root(curve, fraction, force) -> None
     offset = curve.deadband + (500 - curve.deadband) * _root(curve, f)
     want = 0.0 if f <= 0.0 else offset if force > 0.0 else -offset
     assert _bits(curve.pwm_offset(force)) == _bits(want)
+
+
+FLOAT = st.floats(allow_infinity=True) | st.sampled_from([0.0, -0.0, math.nan])
+
+
+@settings(max_examples=500)
+@given(FLOAT, FLOAT, FLOAT, FLOAT)
+def test_the_mixers_bounds_choose_as_the_builtins(a, b, c, d) -> None:
+    low, high = _bounds4(a, b, c, d)
+    assert _bits(low) == _bits(min(a, b, c, d)) and _bits(high) == _bits(max(a, b, c, d))
