@@ -24,6 +24,8 @@ class PwmOutput(NamedTuple):  # built every sample: a tuple is the cheapest reco
 
 
 NEUTRAL_OUTPUT = (PWM_NEUTRAL,) * 4
+# 1500 as a float: the same sums as with the int, without converting it every time
+NEUTRAL_US = float(PWM_NEUTRAL)
 
 
 class ThrustCurve:
@@ -101,6 +103,6 @@ class ThrustCurve:
                 offset = deadband + span * t
                 if not force > 0.0:
                     offset = -offset
-            value = floor(PWM_NEUTRAL + offset + 0.5)
+            value = floor(NEUTRAL_US + offset + 0.5)
             out.append(lo if value < lo else hi if value > hi else value)
         return PwmOutput(tuple(out), False)  # type: ignore[arg-type]

@@ -596,7 +596,7 @@ class Autopilot:
         rc3 = rc[RC_CHANNEL_THROTTLE - 1]
         q, rates = est.q, est.rates
         w, x, y, z = q
-        bzz = 1 - 2 * (x * x + y * y)
+        bzz = 1.0 - 2.0 * (x * x + y * y)
         full = 4.0 * self.fmax
         if mode in _PILOT_ATTITUDE_MODES:
             thr = self._pilot_throttle(rc3)
@@ -655,7 +655,7 @@ class Autopilot:
                 vref = (vref[0], vref[1], -self.cfg.land_speed_m_s)
             fx, fy, fz = self.pos.force(est.velocity, vref, dt)
             qt = attitude_from_force(fx, fy, fz, self.yaw_target, False)
-            bx, by = 2 * (x * z + w * y), 2 * (y * z - w * x)
+            bx, by = 2.0 * (x * z + w * y), 2.0 * (y * z - w * x)
             thrust = fx * bx + fy * by + fz * bzz
         tau = self.att.update(q, rates, qt, dt)
         regime = _REGIME_OF_MODE[mode]

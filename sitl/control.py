@@ -33,15 +33,15 @@ def quat_from_matrix_columns(xr: Vec3, yr: Vec3, zr: Vec3) -> Quat:
     m02, m12, m22 = zr
     tr = m00 + m11 + m22
     if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
+        s = math.sqrt(tr + 1.0) * 2.0
         return (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
     if m00 > m11 and m00 > m22:
-        s = math.sqrt(1.0 + m00 - m11 - m22) * 2
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2.0
         return ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
     if m11 > m22:
-        s = math.sqrt(1.0 + m11 - m00 - m22) * 2
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2.0
         return ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
-    s = math.sqrt(1.0 + m22 - m00 - m11) * 2
+    s = math.sqrt(1.0 + m22 - m00 - m11) * 2.0
     return ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
 
 

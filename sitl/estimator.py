@@ -89,13 +89,13 @@ class Estimator:
         a5 = TWO_PI * rnd()
         qw, qx, qy, qz = q
         sa = c.attitude_noise_rad
-        if sa > 0:
+        if sa > 0.0:
             ex, ey, ez = sa * (r0 * cos(a0)), sa * (r0 * sin(a0)), sa * (r1 * cos(a1))
             half = 0.5 * sqrt(ex * ex + ey * ey + ez * ez)
             if half < 1e-12:
                 bw, bx, by, bz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
             else:
-                k = sin(half) / (2 * half)
+                k = sin(half) / (2.0 * half)
                 bw, bx, by, bz = cos(half), ex * k, ey * k, ez * k
             qw, qx, qy, qz = (qw * bw - qx * bx - qy * by - qz * bz,
                               qw * bx + qx * bw + qy * bz - qz * by,
@@ -115,10 +115,10 @@ class Estimator:
         px, py, pz = px + sp * (r3 * cos(a3)), py + sp * (r3 * sin(a3)), pz + sp * (r4 * cos(a4))
         vx, vy, vz = vx + sv * (r4 * sin(a4)), vy + sv * (r5 * cos(a5)), vz + sv * (r5 * sin(a5))
         # ardupilot_euler(w, x, y, z)
-        r20 = 2 * (x * z - w * y)
+        r20 = 2.0 * (x * z - w * y)
         r20 = r20 if r20 < 1.0 else 1.0  # max(-1.0, min(1.0, r20)), written out
-        roll = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+        roll = math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
         pitch = math.asin(r20 if r20 > -1.0 else -1.0)
-        yaw = math.atan2(-(2 * (x * y + w * z)), 1 - 2 * (y * y + z * z))
+        yaw = math.atan2(-(2.0 * (x * y + w * z)), 1.0 - 2.0 * (y * y + z * z))
         return Estimate(t_us, (w, x, y, z), (p, -qq, -r), (px, py, pz), (vx, vy, vz), roll,
                         pitch, yaw, p, qq, r)

@@ -436,9 +436,9 @@ class Physics:
         m = self.m
         w, x, y, z = self.q
         # body z in the world
-        bzx = 2 * (x * z + w * y)
-        bzy = 2 * (y * z - w * x)
-        bzz = 1 - 2 * (x * x + y * y)
+        bzx = 2.0 * (x * z + w * y)
+        bzy = 2.0 * (y * z - w * x)
+        bzz = 1.0 - 2.0 * (x * x + y * y)
         drag = self.drag
         vx, vy, vz = self.vx, self.vy, self.vz
         vx += dt * (thrust * bzx - drag * vx) / m
@@ -470,8 +470,8 @@ class Physics:
             w, x, y, z = nw * n, nx * n, ny * n, nz * n
             self.q = (w, x, y, z)
         # the unwrapped roll follows the attitude (the shortest way from the last roll)
-        bzz = 1 - 2 * (x * x + y * y)  # body z's world z component, new attitude
-        roll = math.atan2(2 * (y * z + w * x), bzz)
+        bzz = 1.0 - 2.0 * (x * x + y * y)  # body z's world z component, new attitude
+        roll = math.atan2(2.0 * (y * z + w * x), bzz)
         delta = roll - self._last_roll
         if delta > _PI:
             delta -= _TWO_PI
