@@ -32,7 +32,7 @@ def quat_from_matrix_columns(xr: Vec3, yr: Vec3, zr: Vec3) -> Quat:
     m01, m11, m21 = yr
     m02, m12, m22 = zr
     tr = m00 + m11 + m22
-    if tr > 0:
+    if tr > 0.0:
         s = math.sqrt(tr + 1.0) * 2.0
         return (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
     if m00 > m11 and m00 > m22:
@@ -121,7 +121,7 @@ class AttitudeController:
         a = self._alpha if dt == self._alpha_dt else self._set_alpha(dt)
         ki, kpr, kd = g.ki_rate, g.kp_rate, g.kd_rate
         ii, dd = self._i, self._d
-        inv_dt = 1.0 / dt if dt > 0 else 0.0
+        inv_dt = 1.0 / dt if dt > 0.0 else 0.0
         # the three axes written out (this runs every autopilot loop); same arithmetic as
         # one loop over i
         e0, e1, e2 = err
@@ -204,7 +204,7 @@ class PositionController:
         v = ii[2] + ki * e2 * dt
         v = v if v < 3.0 else 3.0
         ii[2] = v if v > -3.0 else -3.0
-        if dt > 0:
+        if dt > 0.0:
             d0, d1, d2 = -(v0 - last[0]) / dt, -(v1 - last[1]) / dt, -(v2 - last[2]) / dt
         else:
             d0 = d1 = d2 = 0.0
