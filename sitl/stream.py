@@ -178,6 +178,8 @@ class ActuatorStream:
 
     def rejection_report(self, t_us: int) -> str | None:
         """At most once a second: a STATUSTEXT about frames dropped since the last one."""
+        if self.last_rejection is None:
+            return None  # none dropped yet (offer counts each drop and sets this with it)
         total = self.counters.rejected_total
         if total == self._reported_rejections:
             return None
