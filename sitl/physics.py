@@ -40,8 +40,10 @@ class Contact(IntEnum):
 
 
 _PIPE, _FLOOR = Contact.PIPE, Contact.FLOOR  # bound once: the step compares every time
+_PI, _TWO_PI = math.pi, 2 * math.pi
 # N: every motor below this counts as stopped (a lag decays toward zero, never to it)
 MOTORS_STOPPED_N = 1e-3
+FORCE_TABLE_MAX = 4096  # PWM values whose thrust is remembered (a 3D ESC uses ~1000)
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,6 +113,24 @@ def _sign(x: float) -> int:
 class Physics:
     """The simulated world. `step(pwm)` advances one fixed step with the outputs applied."""
 
+    # Slots: with more than 30 attributes an instance loses CPython's shared-key layout and
+    # every attribute access of the step goes through a dict lookup.
+    __slots__ = (
+        "J", "_alpha", "_capture_armed", "_fcmd", "_force_of_pwm", "_last_roll",
+        "_output_of_motor", "_pitch_row", "_plain_lag", "_pwm", "_r_squared",
+        "_rearm_r_squared", "_reversal_left", "_reversal_steps", "_rng", "_roll_row",
+        "_yaw_row", "alloc", "ang_drag", "arm_radius", "capture_cos", "capture_rate",
+        "capture_speed", "captures", "contact", "crash_speed", "crashes", "curve",
+        "dist_amp", "dist_shift", "drag", "dt", "dt_us", "events", "fall_offs",
+        "floor_inverted", "floor_z", "forces", "g", "gravity_moment", "h_bottom", "h_top",
+        "ixx", "iyy", "izz", "last_disturbance", "last_touchdown_speed", "m", "mu",
+        "normal_force", "phi", "phi_dot", "pipe_enabled", "pipe_heading", "pipe_radius",
+        "pipe_strikes", "pipe_x_hi", "pipe_x_lo", "pipe_y", "pipe_z", "px", "py", "pz",
+        "q", "r", "releases", "res", "restitution", "reversals", "roll_unwrapped",
+        "settle_cos", "spin", "t_us", "touchdowns", "viscous", "vx", "vy", "vz", "wx",
+        "wy", "wz",
+    )
+
     def __init__(self, res: Resolved, seed: int = 0) -> None:
         self.res = res
         cfg = res.sim
@@ -127,6 +147,8 @@ class Physics:
         self._yaw_row = tuple(float(c) for c in mat[3])
         mc = cfg.motors
         self.curve = ThrustCurve(res.motor_fmax, mc.deadband_us, mc.thrust_expo)
+        self._output_of_motor = self.alloc.output_of_motor
+        self._force_of_pwm: dict[float, float] = {}  # see _force_for
         tau = mc.time_constant_s
         self._alpha = 1.0 if tau <= 0 else 1.0 - math.exp(-self.dt / tau)
         self._reversal_steps = round(mc.reversal_s / self.dt)
@@ -139,6 +161,8 @@ class Physics:
         self.pipe_x_lo = p.center_x_m - p.length_m / 2
         self.pipe_x_hi = p.center_x_m + p.length_m / 2
         self.r = res.com_to_axis
+        # the gear touches the pipe inside r; a release re-arms the capture 1 cm beyond
+        self._r_squared, self._rearm_r_squared = self.r * self.r, (self.r + 0.01) ** 2
         self.pipe_radius = p.diameter_m / 2
         self.J = self.m * self.r ** 2 + self.ixx
         self.gravity_moment = GRAVITY_SIGN_COM_ABOVE_AXIS * self.m * self.g * self.r
@@ -173,6 +197,7 @@ class Physics:
         self.reversals = 0  # reversals completed (rotor stopped and restarted the other way)
         self._pwm: tuple[int, ...] = ()
         self._fcmd = (0.0, 0.0, 0.0, 0.0)
+        self._plain_lag = self._lag_is_plain()  # see step
         self.phi = 0.0  # on the pipe: the generalised coordinate (unwrapped)
         self.phi_dot = 0.0
         self.pipe_heading = 0.0  # 0 or pi: body x along +x or -x of the world
@@ -222,33 +247,31 @@ class Physics:
     def step(self, pwm: tuple[int, ...]) -> None:
         """Advance one step with output-channel PWM `pwm` (SERVO1..4) held over it."""
         if pwm != self._pwm:
-            curve = self.curve
-            f1, f2, f3, f4 = (curve.force_for_pwm(p) for p in self.alloc.from_outputs(pwm))
-            self._fcmd = (f1, f2, f3, f4)
+            # the outputs in paper-motor order (Allocation.from_outputs, written out), each
+            # through the thrust curve once per PWM value (a pure function of an integer)
+            o0, o1, o2, o3 = self._output_of_motor
+            table = self._force_of_pwm
+            p0, p1, p2, p3 = pwm[o0], pwm[o1], pwm[o2], pwm[o3]
+            f0, f1, f2, f3 = table.get(p0), table.get(p1), table.get(p2), table.get(p3)
+            if f0 is None or f1 is None or f2 is None or f3 is None:
+                f0, f1, f2, f3 = (self._force_for(p0), self._force_for(p1),
+                                  self._force_for(p2), self._force_for(p3))
+            self._fcmd = (f0, f1, f2, f3)
             self._pwm = pwm
-        if self._reversal_steps:
-            fc, spin = self._fcmd, self.spin
-            if fc[0] * spin[0] > 0.0 and fc[1] * spin[1] > 0.0 and fc[2] * spin[2] > 0.0 \
-                    and fc[3] * spin[3] > 0.0 and not any(self._reversal_left):
-                # the common case: every rotor asked for the side it turns, nothing to
-                # reverse: the plain lag (what the general loop below does for it)
-                a = self._alpha
-                f = self.forces
-                f[0] += a * (fc[0] - f[0])
-                f[1] += a * (fc[1] - f[1])
-                f[2] += a * (fc[2] - f[2])
-                f[3] += a * (fc[3] - f[3])
-            else:
-                self._step_reversible_motors()
-        else:
+            self._plain_lag = self._lag_is_plain()
+        f = self.forces
+        if self._plain_lag:
+            # the plain lag (what _step_reversible_motors does when nothing reverses)
             a = self._alpha
-            f = self.forces
-            fc = self._fcmd
-            f[0] += a * (fc[0] - f[0])
-            f[1] += a * (fc[1] - f[1])
-            f[2] += a * (fc[2] - f[2])
-            f[3] += a * (fc[3] - f[3])
-        f0, f1, f2, f3 = self.forces
+            c0, c1, c2, c3 = self._fcmd
+            f0 = f[0] = f[0] + a * (c0 - f[0])
+            f1 = f[1] = f[1] + a * (c1 - f[1])
+            f2 = f[2] = f[2] + a * (c2 - f[2])
+            f3 = f[3] = f[3] + a * (c3 - f[3])
+        else:
+            self._step_reversible_motors()
+            self._plain_lag = self._lag_is_plain()
+            f0, f1, f2, f3 = f
         thrust = f0 + f1 + f2 + f3
         rr, pr, yr = self._roll_row, self._pitch_row, self._yaw_row
         tx = rr[0] * f0 + rr[1] * f1 + rr[2] * f2 + rr[3] * f3
@@ -263,6 +286,27 @@ class Physics:
             self._step_air(thrust, tx, pr[0] * f0 + pr[1] * f1 + pr[2] * f2 + pr[3] * f3,
                            yr[0] * f0 + yr[1] * f1 + yr[2] * f2 + yr[3] * f3)
         self.t_us += self.dt_us
+
+    def _lag_is_plain(self) -> bool:
+        """True while the motors need no reversal logic: no reversal modelled, or every
+        rotor asked for the side it turns and none reversing. Only a new command or the
+        reversal step change that, so the step asks this only then."""
+        if not self._reversal_steps:
+            return True
+        fc, spin = self._fcmd, self.spin
+        return fc[0] * spin[0] > 0.0 and fc[1] * spin[1] > 0.0 and fc[2] * spin[2] > 0.0 \
+            and fc[3] * spin[3] > 0.0 and not any(self._reversal_left)
+
+    def _force_for(self, pwm: int) -> float:
+        """The thrust curve at `pwm`, remembered (bounded: a PWM is an integer of a few
+        thousand values; anything else only refills the table)."""
+        table = self._force_of_pwm
+        force = table.get(pwm)
+        if force is None:
+            if len(table) >= FORCE_TABLE_MAX:
+                table.clear()
+            force = table[pwm] = self.curve.force_for_pwm(pwm)
+        return force
 
     def _step_reversible_motors(self) -> None:
         """The first-order lag, with a 3D ESC's reversal: a rotor asked for the other side
@@ -298,7 +342,13 @@ class Physics:
         The random stream is drawn either way, so a run stays the same draw by draw."""
         d = self.dist_amp * (self._rng.random() - 0.5) + self.dist_shift
         f0, f1, f2, f3 = self.forces
-        if max(abs(f0), abs(f1), abs(f2), abs(f3)) <= MOTORS_STOPPED_N:
+        # max(|f0|, |f1|, |f2|, |f3|) <= MOTORS_STOPPED_N, the builtin's choice written out
+        # (this runs every step on the pipe)
+        largest = abs(f0)
+        for f in (abs(f1), abs(f2), abs(f3)):
+            if f > largest:
+                largest = f
+        if largest <= MOTORS_STOPPED_N:
             d = 0.0
         self.last_disturbance = d
         return d
@@ -386,17 +436,17 @@ class Physics:
         m = self.m
         w, x, y, z = self.q
         # body z in the world
-        bzx = 2 * (x * z + w * y)
-        bzy = 2 * (y * z - w * x)
-        bzz = 1 - 2 * (x * x + y * y)
+        bzx = 2.0 * (x * z + w * y)
+        bzy = 2.0 * (y * z - w * x)
+        bzz = 1.0 - 2.0 * (x * x + y * y)
         drag = self.drag
         vx, vy, vz = self.vx, self.vy, self.vz
         vx += dt * (thrust * bzx - drag * vx) / m
         vy += dt * (thrust * bzy - drag * vy) / m
         vz += dt * ((thrust * bzz - drag * vz) / m - self.g)
-        self.px += dt * vx
-        self.py += dt * vy
-        self.pz += dt * vz
+        self.px = px = self.px + dt * vx
+        self.py = py = self.py + dt * vy
+        self.pz = pz = self.pz + dt * vz
         self.vx, self.vy, self.vz = vx, vy, vz
         # Euler's equations in the body frame
         ixx, iyy, izz = self.ixx, self.iyy, self.izz
@@ -417,49 +467,46 @@ class Physics:
             ny = w * dy - x * dz + y * dw + z * dx
             nz = w * dz + x * dy - y * dx + z * dw
             n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            self.q = (nw * n, nx * n, ny * n, nz * n)
+            w, x, y, z = nw * n, nx * n, ny * n, nz * n
+            self.q = (w, x, y, z)
         # the unwrapped roll follows the attitude (the shortest way from the last roll)
-        w, x, y, z = self.q
-        roll = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+        bzz = 1.0 - 2.0 * (x * x + y * y)  # body z's world z component, new attitude
+        roll = math.atan2(2.0 * (y * z + w * x), bzz)
         delta = roll - self._last_roll
-        if delta > math.pi:
-            delta -= 2 * math.pi
-        elif delta < -math.pi:
-            delta += 2 * math.pi
+        if delta > _PI:
+            delta -= _TWO_PI
+        elif delta < -_PI:
+            delta += _TWO_PI
         self.roll_unwrapped += delta
         self._last_roll = roll
-        self._check_contacts()
-
-    # --- contacts -----------------------------------------------------------------------
-    def _check_contacts(self) -> None:
-        _, x, y, _ = self.q
-        bzz = 1 - 2 * (x * x + y * y)
+        # --- contacts (written in: this runs every free-flight step) ---
         # floor: the lowest point of the gear that faces it, or of the frame when tipped
         reach = self.h_bottom * bzz if bzz >= 0.0 else -self.h_top * bzz
-        side = self.arm_radius * math.sqrt(max(0.0, 1.0 - bzz * bzz))
+        tilt = 1.0 - bzz * bzz
+        side = self.arm_radius * math.sqrt(tilt if tilt > 0.0 else 0.0)  # max(0.0, tilt)
         if side > reach:
             reach = side
-        if self.pz - reach <= self.floor_z:
+        if pz - reach <= self.floor_z:
             self._touch_floor(bzz)
             return
-        if not self.pipe_enabled or not self.pipe_x_lo <= self.px <= self.pipe_x_hi:
+        if not self.pipe_enabled or not self.pipe_x_lo <= px <= self.pipe_x_hi:
             self._capture_armed = True
             return
-        dy = self.py - self.pipe_y
-        dz = self.pz - self.pipe_z
+        dy = py - self.pipe_y
+        dz = pz - self.pipe_z
         rho2 = dy * dy + dz * dz
-        r = self.r
-        if rho2 > r * r:
-            if rho2 > (r + 0.01) ** 2:
+        if rho2 > self._r_squared:
+            if rho2 > self._rearm_r_squared:
                 self._capture_armed = True
             return
         rho = math.sqrt(rho2) or 1e-9
         uy, uz = dy / rho, dz / rho
-        v_radial = self.vy * uy + self.vz * uz
+        v_radial = vy * uy + vz * uz
         if v_radial >= 0.0 and not self._capture_armed:
             return  # just released, moving away
         self._touch_pipe(rho, uy, uz, v_radial)
 
+    # --- contacts -----------------------------------------------------------------------
     def _touch_pipe(self, rho: float, uy: float, uz: float, v_radial: float) -> None:
         w, x, y, z = self.q
         bzy = 2 * (y * z - w * x)
