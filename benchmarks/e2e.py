@@ -132,11 +132,14 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
             since = time.monotonic()
             counters0 = dict(s.gcs.seen.ap_counters)
             row = probes[0].measure(seconds, pid)
-            row["holds"] = sum(1 for t in s.gcs.texts(AUTOPILOT, since)
+            # The window only: at its end the probe stops forwarding, and 100 ms later the
+            # autopilot HOLDs (the teardown, not the run; a 30-minute summary takes longer).
+            until = since + row["seconds"]
+            row["holds"] = sum(1 for t in s.gcs.texts(AUTOPILOT, since, until)
                                if t.startswith(TEXT_STREAM_LOST))
             # What the autopilot said and counted meanwhile: why a HOLD came, if one did.
-            row["autopilot_texts"] = s.gcs.texts(AUTOPILOT, since)[:50]
-            row["companion_texts"] = s.gcs.texts(NODE, since)[:50]
+            row["autopilot_texts"] = s.gcs.texts(AUTOPILOT, since, until)[:50]
+            row["companion_texts"] = s.gcs.texts(NODE, since, until)[:50]
             row["autopilot_counter_changes"] = {
                 k: v - counters0.get(k, 0) for k, v in s.gcs.seen.ap_counters.items()
                 if v != counters0.get(k, 0)}

@@ -177,10 +177,12 @@ class GroundStation:
                 self._upload = None
         return tracker.verdict
 
-    def texts(self, who: str | None = None, since: float = 0.0) -> list[str]:
+    def texts(self, who: str | None = None, since: float = 0.0,
+              until: float = float("inf")) -> list[str]:
+        """The texts from `who` (None: both) that arrived within [since, until] (wall)."""
         with self._lock:
             return [text for wall, w, text in self.seen.texts
-                    if wall >= since and (who is None or w == who)]
+                    if since <= wall <= until and (who is None or w == who)]
 
     def command(self, target: str, command: int | Command, *params: float,
                 timeout: float = 2.0, retries: int = 3) -> tuple[int | None, list[str]]:
