@@ -8,7 +8,9 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -178,3 +180,34 @@ class Gcs:
 
     def close(self) -> None:
         self.conn.close()
+
+
+@contextmanager
+def node_beside_fakes(tmp: Path, vehicle: str, sysid: int = 7
+                      ) -> Iterator[tuple[Any, Gcs]]:
+    """A companion Node flying `vehicle` in a thread (logs in tmp/logs, ATTITUDE 100 Hz),
+    a FakeAutopilot on its autopilot link and a Gcs on its GCS link: (settings, gcs).
+    Everything is stopped on the way out."""
+    from bimppi_link import config
+    from bimppi_link.link import settings as companion_settings
+    from bimppi_link.link.node import Node
+
+    ap_port, gcs_port = free_port(), free_port()
+    overrides: dict[str, object] = {"link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
+                                    "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}",
+                                    "logs.dir": str(tmp / "logs"),
+                                    "streams.attitude_hz": 100.0}
+    settings = companion_settings.load(None, overrides)
+    node = Node(settings, config.load(vehicle))
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    ap = FakeAutopilot(ap_port, sysid=sysid).start()
+    gcs = Gcs(gcs_port)
+    try:
+        yield settings, gcs
+    finally:
+        gcs.close()
+        node.stop()
+        thread.join(5)
+        ap.stop()
+        node.close()

@@ -4,45 +4,25 @@ none of them."""
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 
 import pytest
 
-from bimppi_link import config
-from bimppi_link.link import settings as companion_settings
-from bimppi_link.link.node import Node
 from bimppi_link.protocol import EstimateValue
 
-from .fakes import FakeAutopilot, Gcs, free_port
+from .fakes import node_beside_fakes
 
 
 def names_received(tmp: Path, vehicle: str, seconds: float) -> set[str]:
-    ap_port, gcs_port = free_port(), free_port()
-    overrides: dict[str, object] = {"link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
-                                    "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}",
-                                    "logs.dir": str(tmp / "logs"),
-                                    "streams.attitude_hz": 100.0}
-    node = Node(companion_settings.load(None, overrides), config.load(vehicle))
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
-    ap = FakeAutopilot(ap_port, sysid=7).start()
-    gcs = Gcs(gcs_port)
     seen: set[str] = set()
-    try:
+    with node_beside_fakes(tmp, vehicle) as (_, gcs):
         gcs.heartbeat()
         end = time.monotonic() + seconds
         while time.monotonic() < end and not set(EstimateValue) <= seen:
             m = gcs.conn.recv_match(type="NAMED_VALUE_FLOAT", blocking=True, timeout=0.1)
             if m is not None:
                 seen.add(m.name)
-    finally:
-        gcs.close()
-        node.stop()
-        thread.join(5)
-        ap.stop()
-        node.close()
     return seen
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -21,8 +20,6 @@ from bimppi_link.cli import main
 from bimppi_link.gcs.commands import ExitCode
 from bimppi_link.learned import to_mapping
 from bimppi_link.link import resume_file
-from bimppi_link.link import settings as companion_settings
-from bimppi_link.link.node import Node
 from bimppi_link.protocol import (
     COMPANION_COMPID,
     MAV_CMD_ESTIMATE_RESET,
@@ -31,7 +28,7 @@ from bimppi_link.protocol import (
     EstimateValue,
 )
 
-from .fakes import FakeAutopilot, Gcs, free_port
+from .fakes import Gcs, node_beside_fakes
 
 SYSID = 7
 
@@ -60,30 +57,13 @@ def write_state(path: Path, estimate: dict | None, age_s: float) -> None:
 
 @contextmanager
 def companion(tmp: Path, vehicle: str) -> Iterator[tuple[Gcs, Path, int]]:
-    ap_port, gcs_port = free_port(), free_port()
-    overrides: dict[str, object] = {"link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
-                                    "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}",
-                                    "logs.dir": str(tmp / "logs"),
-                                    "streams.attitude_hz": 100.0}
-    settings = companion_settings.load(None, overrides)
-    node = Node(settings, config.load(vehicle))
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
-    ap = FakeAutopilot(ap_port, sysid=SYSID).start()
-    gcs = Gcs(gcs_port)
-    try:
+    with node_beside_fakes(tmp, vehicle, sysid=SYSID) as (settings, gcs):
         gcs.heartbeat()
         # its statistics go out once it knows the autopilot: it answers commands from then
         assert gcs.conn.recv_match(type="NAMED_VALUE_FLOAT", blocking=True, timeout=5.0)
         state = settings.resolved_state_file()
         assert state is not None
-        yield gcs, state, gcs_port
-    finally:
-        gcs.close()
-        node.stop()
-        thread.join(5)
-        ap.stop()
-        node.close()
+        yield gcs, state, int(settings.link.gcs_url.rsplit(":", 1)[1])
 
 
 def samples_reported(gcs: Gcs, timeout: float = 4.0) -> float | None:

@@ -4,6 +4,8 @@ sockets, no timing."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from typing import Any
 
 from bimppi_link import schema
@@ -56,3 +58,29 @@ def pressing_in_reverse(name: str, duration_s: float, *more_steps: str) -> str:
             "start: {where: floor, position: [0.0, 0.0, 0.0], inverted: true, mode: REVERSE}\n"
             "steps:\n" + "".join(f"  - {step}\n" for step in steps))
 
+
+
+def inspect_with_the_pipeline(v: SimVehicle, seconds: float, amplitude_deg: float,
+                              omega_rad_s: float) -> Iterator[int]:
+    """On the pipe in INSPECT: the companion's pipeline (tuned) streams at 250 Hz toward
+    amplitude_deg * sin(omega t); the stream stops for 0.3 s at 40 % of the run (HOLD,
+    resume). Yields each tick's index after the tick."""
+    from bimppi_link import config
+    from bimppi_link.pipeline import InspectionPipeline
+    from bimppi_link.protocol import ACTUATOR_GROUP, AUTOPILOT_COMPID, CopterMode
+
+    pipe = InspectionPipeline(config.load("tuned"))
+    ap = v.autopilot
+    ap.arm(True, v.t_us, force=True)
+    gap = (round(seconds * 0.4 * 500), round(seconds * 0.4 * 500) + 150)
+    for i in range(round(seconds * 1e6 / v.tick_us)):
+        if i % 2 == 0 and not gap[0] <= i < gap[1]:
+            e = v.estimate
+            ref = math.radians(amplitude_deg) * math.sin(omega_rad_s * i * v.tick_us * 1e-6)
+            out = pipe.step(e.roll, e.rollspeed, ref, 0.0, 0.004, pipe.contact_push)
+            ap.on_frame(v.t_us, ap.sysid, AUTOPILOT_COMPID, ACTUATOR_GROUP, v.t_us,
+                        [*out.controls, 0.0, 0.0, 0.0, 0.0])
+        if i == 40:
+            ap.set_mode(int(CopterMode.INSPECT), v.t_us)
+        v.tick()
+        yield i

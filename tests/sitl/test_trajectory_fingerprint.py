@@ -31,12 +31,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from sitl_helpers import inspect_with_the_pipeline
 
-from bimppi_link import config
-from bimppi_link.pipeline import InspectionPipeline
 from bimppi_link.protocol import (
-    ACTUATOR_GROUP,
-    AUTOPILOT_COMPID,
     RC_CHANNEL_PITCH,
     RC_CHANNEL_ROLL,
     RC_CHANNEL_THROTTLE,
@@ -160,21 +157,8 @@ def inspection(seed: int, seconds: float = 4.0) -> dict:
     """On the pipe in INSPECT, the companion's pipeline (tuned) streaming at 250 Hz toward a
     swinging reference; the stream stops for 0.3 s at 40 % of the run (HOLD, resume)."""
     v = SimVehicle(sim_config.load(), seed)
-    pipe = InspectionPipeline(config.load("tuned"))
-    ap = v.autopilot
-    ap.arm(True, v.t_us, force=True)
-    gap = (round(seconds * 0.4 * 500), round(seconds * 0.4 * 500) + 150)
     rec = Recorder()
-    for i in _ticks(v, seconds):
-        if i % 2 == 0 and not gap[0] <= i < gap[1]:
-            e = v.estimate
-            ref = math.radians(25.0) * math.sin(0.8 * i * v.tick_us * 1e-6)
-            out = pipe.step(e.roll, e.rollspeed, ref, 0.0, 0.004, pipe.contact_push)
-            ap.on_frame(v.t_us, ap.sysid, AUTOPILOT_COMPID, ACTUATOR_GROUP, v.t_us,
-                        [*out.controls, 0.0, 0.0, 0.0, 0.0])
-        if i == 40:
-            ap.set_mode(int(CopterMode.INSPECT), v.t_us)
-        v.tick()
+    for _ in inspect_with_the_pipeline(v, seconds, 25.0, 0.8):
         rec.record(v)
     return rec.result(v)
 

@@ -10,15 +10,12 @@ Regenerate only for an intended change of behaviour:
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 
 import pytest
+from sitl_helpers import inspect_with_the_pipeline
 
-from bimppi_link import config
-from bimppi_link.pipeline import InspectionPipeline
-from bimppi_link.protocol import ACTUATOR_GROUP, AUTOPILOT_COMPID, CopterMode
 from sitl import config as sim_config
 from sitl.headless import vehicle_for
 from sitl.pilot import ScriptedPilot, load
@@ -58,23 +55,8 @@ def inspection(seconds: float) -> list[list[float]]:
     frames at 250 Hz toward a slow turn; the stream stops for 0.3 s in the middle, so HOLD
     and the resume are covered."""
     v = SimVehicle(sim_config.load(), 5)
-    cfg = config.load("tuned")
-    pipe = InspectionPipeline(cfg)
-    ap = v.autopilot
-    ap.arm(True, v.t_us, force=True)
     rows: list[list[float]] = []
-    frame_every = 2  # ticks: 250 Hz
-    stop = (round(seconds * 0.4 * 500), round(seconds * 0.4 * 500) + 150)
-    for i in range(round(seconds * 1e6 / v.tick_us)):
-        if i % frame_every == 0 and not stop[0] <= i < stop[1]:
-            e = v.estimate
-            ref = math.radians(10.0) * math.sin(0.5 * i * v.tick_us * 1e-6)
-            out = pipe.step(e.roll, e.rollspeed, ref, 0.0, 0.004, pipe.contact_push)
-            ap.on_frame(v.t_us, ap.sysid, AUTOPILOT_COMPID, ACTUATOR_GROUP, v.t_us,
-                        [*out.controls, 0.0, 0.0, 0.0, 0.0])
-        if i == 40:
-            ap.set_mode(int(CopterMode.INSPECT), v.t_us)
-        v.tick()
+    for i in inspect_with_the_pipeline(v, seconds, 10.0, 0.5):
         if i % SAMPLE_EVERY == 0:
             rows.append(_row(v))
     return rows
