@@ -225,43 +225,40 @@ class GroundStation:
             time.sleep(POLL_S)
         return None
 
-    def wait_text_sim(self, who: str, needle: str, sim_s: float, since: float = 0.0,
-                      wall_cap_s: float = 600.0) -> str | None:
-        """As wait_text, but the wait is `sim_s` of the autopilot's clock (its ATTITUDE):
-        in lock-step a loaded machine slows the simulation, not the wall clock, so a wall
-        bound would fail with the host's load. `wall_cap_s` only stops a hung run."""
+    def _until_sim(self, sim_s: float, wall_cap_s: float,
+                   found: Callable[[], str | None]) -> tuple[str | None, bool]:
+        """Poll `found` until it gives something or `sim_s` of the autopilot's clock (its
+        ATTITUDE) have passed: (what it gave, whether that time passed). `wall_cap_s` only
+        stops a hung run (then neither)."""
         end_wall = time.monotonic() + wall_cap_s
         start_sim: float | None = None
         while time.monotonic() < end_wall:
-            for text in self.texts(who, since):
-                if needle in text:
-                    return text
-            with self._lock:
-                now_sim = self.seen.sim_t
-            if now_sim is not None:
-                if start_sim is None:
-                    start_sim = now_sim
-                elif now_sim - start_sim > sim_s:
-                    return None
-            time.sleep(POLL_S)
-        return None
-
-    def sleep_sim(self, sim_s: float, wall_cap_s: float = 120.0) -> bool:
-        """Until `sim_s` of the autopilot's clock (its ATTITUDE) have passed: a pause that
-        means the same flight at any pace (in lock-step the CPU sets it). False when the
-        clock did not advance that far within `wall_cap_s` (a stopped vehicle)."""
-        end_wall = time.monotonic() + wall_cap_s
-        start_sim: float | None = None
-        while time.monotonic() < end_wall:
+            got = found()
+            if got is not None:
+                return got, False
             with self._lock:
                 now_sim = self.seen.sim_t
             if now_sim is not None:
                 if start_sim is None:
                     start_sim = now_sim
                 elif now_sim - start_sim >= sim_s:
-                    return True
+                    return None, True
             time.sleep(POLL_S)
-        return False
+        return None, False
+
+    def wait_text_sim(self, who: str, needle: str, sim_s: float, since: float = 0.0,
+                      wall_cap_s: float = 600.0) -> str | None:
+        """As wait_text, but the wait is `sim_s` of the autopilot's clock (its ATTITUDE):
+        in lock-step a loaded machine slows the simulation, not the wall clock, so a wall
+        bound would fail with the host's load. `wall_cap_s` only stops a hung run."""
+        return self._until_sim(sim_s, wall_cap_s, lambda: next(
+            (text for text in self.texts(who, since) if needle in text), None))[0]
+
+    def sleep_sim(self, sim_s: float, wall_cap_s: float = 120.0) -> bool:
+        """Until `sim_s` of the autopilot's clock (its ATTITUDE) have passed: a pause that
+        means the same flight at any pace (in lock-step the CPU sets it). False when the
+        clock did not advance that far within `wall_cap_s` (a stopped vehicle)."""
+        return self._until_sim(sim_s, wall_cap_s, lambda: None)[1]
 
     def until_accepted(self, command: int | Command, *params: float, timeout: float,
                        retry_guards: frozenset[Guard] = PASSING_GUARDS
