@@ -408,11 +408,16 @@ class DelayPredictor:
         exact balance of torque, gravity and friction, which the configured model does not
         know well (off by 30 % with a payload, that made the loop ring); for a model that
         knows them (a trusted estimate) `kinetic` adds it."""
-        plant = self.plant
-        gravity = plant.gravity_sign * plant.gravity_moment * math.sin(p + self.com_offset_rad)
-        if abs(w) <= STILL_RATE and abs(tau + gravity) <= self.coulomb_nm:
+        if self._held(p, w, tau):
             return p, 0.0
         return self._integrate(p, w, tau, h)
+
+    def _held(self, p: float, w: float, tau: float) -> bool:
+        """Static friction's hold (sitl/physics.py's rule): a gear nearly still (|w| <=
+        STILL_RATE) under torques within the Coulomb limit stays at rest."""
+        plant = self.plant
+        gravity = plant.gravity_sign * plant.gravity_moment * math.sin(p + self.com_offset_rad)
+        return abs(w) <= STILL_RATE and abs(tau + gravity) <= self.coulomb_nm
 
     def _integrate_with_kinetic_friction(self, p: float, w: float, tau: float, h: float
                                          ) -> tuple[float, float]:
@@ -421,12 +426,12 @@ class DelayPredictor:
         step that would take the rate through zero stops the gear there, and a stopped gear
         stays while the torques are within the Coulomb limit (sitl/physics.py's rules).
         One call per recorded interval: the braking cannot be inlined as cheaply."""
+        if self._held(p, w, tau):
+            return p, 0.0
         plant = self.plant
         off, coulomb = self.com_offset_rad, self.coulomb_nm
         inv_j = 1.0 / plant.inertia
         gm = plant.gravity_sign * plant.gravity_moment
-        if abs(w) <= STILL_RATE and abs(tau + gm * math.sin(p + off)) <= coulomb:
-            return p, 0.0
         steps = max(1, math.ceil(h / self.max_step_s - 1e-9))
         dt = h / steps
         b, c, brake = gm * inv_j, self.viscous_nm_s_rad * inv_j, coulomb * inv_j
