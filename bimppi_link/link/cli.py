@@ -77,9 +77,8 @@ def run(args: argparse.Namespace) -> int:
     setup_stderr_logging(args.verbose)
     companion = settings_from_args(args)
     cfg = vehicle_config.load(companion.vehicle_config)
-    logging.getLogger("bimppi.link").info(
-        "configuration: %s", configuration_origin(args.config, companion.vehicle_config))
     log = logging.getLogger("bimppi.link")
+    log.info("configuration: %s", configuration_origin(args.config, companion.vehicle_config))
     h = companion.host
     try:
         placed = host.configure(h.cpus, h.realtime_priority, h.lock_memory)

@@ -126,6 +126,5 @@ def configure(cpus: tuple[int, ...], realtime_priority: int, lock_memory: bool,
     """Plan and apply the `host:` settings on this process (ConfigError: a CPU it may not
     run on)."""
     system = system or LinuxSystem()
-    wanted = bool(cpus) or bool(realtime_priority) or lock_memory
-    available = system.available_cpus() if wanted else frozenset()
+    available = system.available_cpus() if cpus else frozenset()  # only host.cpus needs it
     return apply(plan(cpus, realtime_priority, lock_memory, available), system)
