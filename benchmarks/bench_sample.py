@@ -27,6 +27,8 @@ import tempfile
 import time
 from typing import Any
 
+from bimppi_link.processes import free_udp_port
+
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -58,7 +60,7 @@ class Bench:
     """A node on loopback and the peer that feeds it."""
 
     def __init__(self, log_dir: str, delay_ms: float) -> None:
-        ap_port, gcs_port = _free_port(), _free_port()
+        ap_port, gcs_port = free_udp_port(), free_udp_port()
         settings = companion_settings.load(None, {
             "link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
             "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}", "logs.dir": log_dir,
@@ -124,12 +126,6 @@ class Bench:
     def close(self) -> None:
         self.node.close()
         self.peer.close()
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def measure(samples: int, repeat: int, delay_ms: float, profile: bool = False

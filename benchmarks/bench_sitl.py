@@ -19,6 +19,7 @@ import argparse
 import socket
 import time
 
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import CopterMode
 from sitl import config as sim_config
 from sitl.autopilot import ARMING_DELAY_US
@@ -67,15 +68,9 @@ def bench_vehicle(seconds: float) -> tuple[float, float]:
     return seconds / (time.perf_counter() - t0), seconds / (time.process_time() - c0)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def bench_mavlink(seconds: float) -> tuple[float, float, int]:
     v = hovering_vehicle()
-    port = _free_port()
+    port = free_udp_port()
     link = UdpLink("companion", f"udpin:127.0.0.1:{port}", 1, v.tick_us)
     peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     peer.bind(("127.0.0.1", 0))

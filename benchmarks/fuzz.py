@@ -25,7 +25,6 @@ import logging
 import math
 import random
 import re
-import socket
 import struct
 import sys
 import tempfile
@@ -40,6 +39,7 @@ from bimppi_link import config
 from bimppi_link.link import settings as companion_settings
 from bimppi_link.link.mav import mavlink
 from bimppi_link.link.node import Node
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     AUTOPILOT_COMPID,
     AUTOPILOT_CONTRACT_VERSION,
@@ -306,12 +306,6 @@ def _wall_ts() -> int:
     return int((time.time() - 1420070400) * 100_000)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 class Companion:
     """The companion's node with signing on; its autopilot or GCS link fed in memory."""
 
@@ -322,8 +316,8 @@ class Companion:
         key.write_bytes(KEY)
         key.chmod(0o600)
         settings = companion_settings.load(None, {
-            "link.autopilot_url": f"udpin:127.0.0.1:{_free_port()}",
-            "link.gcs_url": f"udpin:127.0.0.1:{_free_port()}", "link.sysid": SYSID,
+            "link.autopilot_url": f"udpin:127.0.0.1:{free_udp_port()}",
+            "link.gcs_url": f"udpin:127.0.0.1:{free_udp_port()}", "link.sysid": SYSID,
             "logs.dir": str(tmp / "logs"), "logs.tlog": False,
             "link.signing_key_file": str(key), "streams.attitude_hz": 400.0})
         self.node = Node(settings, config.load())
@@ -413,7 +407,7 @@ class Sitl:
 
         self.name = f"sitl {side} link"
         self.vehicle = SimVehicle(sim_config.from_mapping({}), seed)
-        links = [UdpLink(n, f"udpin:127.0.0.1:{_free_port()}", SYSID, self.vehicle.tick_us)
+        links = [UdpLink(n, f"udpin:127.0.0.1:{free_udp_port()}", SYSID, self.vehicle.tick_us)
                  for n in ("companion", "gcs")]
         for link in links:
             link.endpoint.replace_transport(FakePort())

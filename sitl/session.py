@@ -26,7 +26,6 @@ import ctypes
 import os
 import select
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -39,6 +38,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bimppi_link.link.endpoint import Endpoint
 from bimppi_link.link.endpoint import LinkError as EndpointError
+from bimppi_link.processes import free_udp_port
 
 from .server import MAX_PEERS, LinkError, parse_out
 
@@ -250,12 +250,6 @@ class Router:
 
 
 # --- the processes (I/O) --------------------------------------------------------------------
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _die_with_parent() -> None:
     """In the child before exec: SIGTERM when the session dies, even by SIGKILL."""
     with contextlib.suppress(OSError, AttributeError):

@@ -44,6 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bimppi_link.processes import free_udp_port
+
 REPO = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 FRAME_PARAMS = REPO / "firmware_patch" / "params" / "bimppi.parm"
@@ -97,12 +99,6 @@ def skip_reason() -> str | None:
 def _files(env: str) -> list[Path]:
     raw = os.environ.get(env, "")
     return [Path(p).resolve() for p in raw.split(",") if p.strip()]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class HarnessError(RuntimeError):

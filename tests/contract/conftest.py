@@ -9,7 +9,6 @@ and starts nothing. See docs/contract-tests.md.
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -18,6 +17,7 @@ from collections.abc import Iterator
 import pytest
 from contract_client import Autopilot, armed
 
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import CopterMode
 
 SPEEDUP = float(os.environ.get("BIMPPI_CONTRACT_SPEEDUP", "4"))
@@ -28,19 +28,13 @@ LOCKSTEP_WAIT_S = float(os.environ.get("BIMPPI_CONTRACT_LOCKSTEP_WAIT", "0.5"))
 TELEMETRY_HZ = 50.0  # ATTITUDE and SERVO_OUTPUT_RAW during the suite (keeps the load low)
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="session")
 def autopilot_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     url = os.environ.get("BIMPPI_AUTOPILOT_URL")
     if url:
         yield url
         return
-    companion, gcs = _free_udp_port(), _free_udp_port()
+    companion, gcs = free_udp_port(), free_udp_port()
     log = tmp_path_factory.mktemp("sitl") / "sitl.log"
     with log.open("w") as fh:
         proc = subprocess.Popen(

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -25,6 +24,7 @@ from bimppi_link import texts
 from bimppi_link.job import JobFile
 from bimppi_link.job_transfer import JobReceiver, Received, RequestItem, SendAck, decode
 from bimppi_link.link.job_link import item_of
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     COMPANION_COMPID,
     DEFAULT_GCS_SYSID,
@@ -41,12 +41,6 @@ from bimppi_link.protocol import (
 
 Policy = Callable[[Any], tuple[int | None, str | None]]  # None result: stay silent
 JobPolicy = Callable[[JobFile], tuple[MissionResult | None, str | None]]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def accept_all(_msg: Any) -> tuple[int | None, str | None]:

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from bimppi_link.processes import free_udp_port
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -31,12 +32,6 @@ def wait_for(cond: Callable[[], Any], timeout: float = 5.0) -> Any:
             return got
         time.sleep(0.01)
     raise AssertionError("condition not met in time")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class FakeAutopilot:
@@ -192,7 +187,7 @@ def node_beside_fakes(tmp: Path, vehicle: str, sysid: int = 7
     from bimppi_link.link import settings as companion_settings
     from bimppi_link.link.node import Node
 
-    ap_port, gcs_port = free_port(), free_port()
+    ap_port, gcs_port = free_udp_port(), free_udp_port()
     overrides: dict[str, object] = {"link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
                                     "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}",
                                     "logs.dir": str(tmp / "logs"),

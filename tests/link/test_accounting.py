@@ -11,8 +11,9 @@ from bimppi_link.accounting import REASONS
 from bimppi_link.gcs.connection import GcsConnection
 from bimppi_link.gcs.status import StatusModel, format_status
 from bimppi_link.link.mav import mavlink
+from bimppi_link.processes import free_udp_port
 
-from .fakes import Gcs, free_port, wait_for
+from .fakes import Gcs, wait_for
 from .test_node import Harness
 
 
@@ -52,7 +53,7 @@ def test_the_companion_counts_every_datagram_by_reason(tmp_path: Path) -> None:
 
 
 def test_the_ground_station_counts_every_datagram_by_reason() -> None:
-    port = free_port()
+    port = free_udp_port()
     peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     peer.bind(("127.0.0.1", port))
     peer.settimeout(5.0)

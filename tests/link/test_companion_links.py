@@ -23,9 +23,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from bimppi_link import config
 from bimppi_link.link import settings as companion_settings
 from bimppi_link.link.node import Node
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import COMPANION_COMPID, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ATTITUDE
 
-from .fakes import FakeAutopilot, free_port, wait_for
+from .fakes import FakeAutopilot, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -128,7 +129,7 @@ def test_a_serial_autopilot_that_disappears_and_comes_back(tmp_path: Path,
 def test_a_silent_autopilot_is_warned_about_with_what_is_awaited(
         tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     caplog.set_level(logging.INFO, logger="bimppi.link")
-    port = free_port()
+    port = free_udp_port()
     url = f"udpin:127.0.0.1:{port}"
     node, thread = run_node({"link.autopilot_url": url, "link.silence_warning_s": 1.0,
                              "link.silence_repeat_s": 1.0}, tmp_path)
@@ -161,7 +162,7 @@ def bimppi_link(*args: str, timeout: float = 30.0) -> subprocess.CompletedProces
 
 
 def test_start_up_lists_the_links_and_silence_is_warned(tmp_path: Path) -> None:
-    ap_port, gcs_port = free_port(), free_port()
+    ap_port, gcs_port = free_udp_port(), free_udp_port()
     cfg = tmp_path / "companion.yaml"
     cfg.write_text("link:\n  silence_warning_s: 0.5\n  silence_repeat_s: 1.0\n")
     done = bimppi_link("--config", str(cfg), "--autopilot", f"udpin:127.0.0.1:{ap_port}",
@@ -209,7 +210,7 @@ def test_a_busy_port_is_named(tmp_path: Path) -> None:
 def test_only_the_udp_links_select_found_readable_are_received_from(tmp_path: Path) -> None:
     """A receive on a silent datagram link costs a system call and finds nothing: the
     loop asks only the links select reported, and still gets what arrives on either."""
-    ap_port, gcs_port = free_port(), free_port()
+    ap_port, gcs_port = free_udp_port(), free_udp_port()
     node = Node(companion_settings.load(None, {
         "link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
         "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}", "logs.dir": str(tmp_path / "logs")}),

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bimppi_link.link.endpoint import Endpoint, LinkError, parse_url
 from bimppi_link.link.hot_codec import Attitude
+from bimppi_link.processes import free_udp_port
 
 from .fakes import wait_for
 
@@ -41,12 +42,6 @@ def heartbeat(sysid: int = 1) -> bytes:
 
 def attitude(boot_ms: int = 1000) -> bytes:
     return frame(lambda m: m.attitude_encode(boot_ms, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def udp_peer() -> socket.socket:
@@ -107,7 +102,7 @@ class CountingSocket:
 
 
 def test_draining_costs_one_receive_per_datagram_and_none_that_fails() -> None:
-    ep = Endpoint(f"udpin:127.0.0.1:{free_port()}", sysid=1, compid=191)
+    ep = Endpoint(f"udpin:127.0.0.1:{free_udp_port()}", sysid=1, compid=191)
     peer = udp_peer()
     counting = CountingSocket(ep.sock)
     ep._transport.sock = counting  # the real socket underneath
@@ -143,7 +138,7 @@ def test_a_link_known_readable_skips_the_first_poll() -> None:
     """After the caller's select said readable, the first datagram is received at once:
     two datagrams cost two receives and two polls (is there another? is there a third?),
     not three; a readiness with nothing behind it gives nothing and no error."""
-    ep = Endpoint(f"udpin:127.0.0.1:{free_port()}", sysid=1, compid=191)
+    ep = Endpoint(f"udpin:127.0.0.1:{free_udp_port()}", sysid=1, compid=191)
     peer = udp_peer()
     counting = CountingSocket(ep.sock)
     ep._transport.sock = counting
@@ -165,7 +160,7 @@ def test_a_link_known_readable_skips_the_first_poll() -> None:
 
 
 def test_a_batch_keeps_order_and_each_datagram_stands_alone() -> None:
-    ep = Endpoint(f"udpin:127.0.0.1:{free_port()}", sysid=1, compid=191)
+    ep = Endpoint(f"udpin:127.0.0.1:{free_udp_port()}", sysid=1, compid=191)
     peer = udp_peer()
     try:
         address = ep.sock.getsockname()
@@ -185,7 +180,7 @@ def test_a_batch_keeps_order_and_each_datagram_stands_alone() -> None:
 
 
 def test_udpin_sends_to_every_peer_that_sent_a_valid_message_only() -> None:
-    ep = Endpoint(f"udpin:127.0.0.1:{free_port()}", sysid=1, compid=191)
+    ep = Endpoint(f"udpin:127.0.0.1:{free_udp_port()}", sysid=1, compid=191)
     good, junk = udp_peer(), udp_peer()
     try:
         address = ep.sock.getsockname()
@@ -204,7 +199,7 @@ def test_udpin_sends_to_every_peer_that_sent_a_valid_message_only() -> None:
 
 
 def test_hot_attitude_decoding_and_its_pymavlink_fallback() -> None:
-    ep = Endpoint(f"udpin:127.0.0.1:{free_port()}", sysid=1, compid=191, hot_attitude=True)
+    ep = Endpoint(f"udpin:127.0.0.1:{free_udp_port()}", sysid=1, compid=191, hot_attitude=True)
     peer = udp_peer()
     try:
         peer.sendto(attitude(42), ep.sock.getsockname())
@@ -340,7 +335,7 @@ def test_a_serial_device_that_disappears_and_comes_back(tmp_path: Path,
 
 
 def test_tcpin_accepts_a_peer_and_the_next_one_after_it_leaves() -> None:
-    port = free_port()
+    port = free_udp_port()
     ep = Endpoint(f"tcpin:127.0.0.1:{port}", sysid=1, compid=191, name="GCS")
     try:
         for sysid in (5, 6):  # a ground station, then another after the first left

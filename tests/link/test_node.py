@@ -17,9 +17,10 @@ from bimppi_link import config
 from bimppi_link.link import settings as companion_settings
 from bimppi_link.link.logs import SAMPLE_HEADER
 from bimppi_link.link.node import Node
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import COMPANION_COMPID, MAV_CMD_DO_SET_MODE, MAV_CMD_PLAN_START
 
-from .fakes import FakeAutopilot, Gcs, free_port, wait_for
+from .fakes import FakeAutopilot, Gcs, wait_for
 
 KEY = bytes(range(32))
 
@@ -28,7 +29,7 @@ class Harness:
     def __init__(self, tmp: Path, sysid: int = 7, signing: bool = False,
                  heartbeat_timeout_s: float = 3.0, extra: dict[str, object] | None = None,
                  settings_file: Path | None = None, vehicle: str | None = None) -> None:
-        self.ap_port, self.gcs_port = free_port(), free_port()
+        self.ap_port, self.gcs_port = free_udp_port(), free_udp_port()
         overrides: dict[str, object] = {
             "link.autopilot_url": f"udpin:127.0.0.1:{self.ap_port}",
             "link.gcs_url": f"udpin:127.0.0.1:{self.gcs_port}",

@@ -25,9 +25,10 @@ from bimppi_link.link.signing import (
     key_id,
     wall_timestamp,
 )
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import COMPANION_COMPID, MAV_CMD_DO_SET_MODE
 
-from .fakes import Gcs, free_port
+from .fakes import Gcs
 from .test_node import KEY, Harness
 
 TARGET = (7, COMPANION_COMPID)
@@ -96,7 +97,8 @@ def test_the_companion_refuses_a_key_others_can_read(tmp_path: Path) -> None:
     with pytest.raises(SigningKeyError, match="chmod 600"):
         mav.load_signing_key(key)
     settings = companion_settings.load(None, {
-        "link.autopilot_url": f"udpin:127.0.0.1:{free_port()}", "logs.dir": str(tmp_path / "logs"),
+        "link.autopilot_url": f"udpin:127.0.0.1:{free_udp_port()}",
+        "logs.dir": str(tmp_path / "logs"),
         "link.signing_key_file": str(key)})
     with pytest.raises(ValueError, match="group/others"):
         Node(settings, config.load())

@@ -7,18 +7,14 @@ import os
 import socket
 from typing import Any
 
+from bimppi_link.processes import free_udp_port
+
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl import config as sim_config
 from sitl.server import MAX_PEERS, Server, UdpLink
 from sitl.sim import SimVehicle
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Peer:
@@ -69,8 +65,8 @@ class Rig:
     def __init__(self, gcs_peers: int = 2, outs: int = 0) -> None:
         self.vehicle = SimVehicle(sim_config.from_mapping({}), 0)
         tick = self.vehicle.tick_us
-        self.links = [UdpLink("companion", f"udpin:127.0.0.1:{free_port()}", 1, tick),
-                      UdpLink("gcs", f"udpin:127.0.0.1:{free_port()}", 1, tick, MAX_PEERS)]
+        self.links = [UdpLink("companion", f"udpin:127.0.0.1:{free_udp_port()}", 1, tick),
+                      UdpLink("gcs", f"udpin:127.0.0.1:{free_udp_port()}", 1, tick, MAX_PEERS)]
         self.outs = [Peer(None, 255) for _ in range(outs)]
         for i, out in enumerate(self.outs):
             port = out.sock.getsockname()[1]

@@ -13,6 +13,8 @@ from typing import Any
 
 import pytest
 
+from bimppi_link.processes import free_udp_port
+
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -28,12 +30,6 @@ from sitl import config as sim_config
 from sitl.physics import ardupilot_euler
 from sitl.server import Server, UdpLink
 from sitl.sim import SimVehicle, StartState
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Peer:
@@ -82,7 +78,7 @@ class Peer:
 class Rig:
     def __init__(self, phi_deg: float = 40.0) -> None:
         self.vehicle = SimVehicle(sim_config.from_mapping({}), 0, StartState(phi_deg=phi_deg))
-        self.links = [UdpLink(name, f"udpin:127.0.0.1:{_free_port()}", 1,
+        self.links = [UdpLink(name, f"udpin:127.0.0.1:{free_udp_port()}", 1,
                               self.vehicle.tick_us) for name in ("companion", "gcs")]
         self.server = Server(self.vehicle, self.links, log=lambda s: None)
         ports = [link.sock.getsockname()[1] for link in self.links]

@@ -8,12 +8,7 @@ import subprocess
 import sys
 
 from bimppi_link.cli import build_parser
-
-
-def _port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from bimppi_link.processes import free_udp_port
 
 
 def test_bimppi_cli_registers_sitl() -> None:
@@ -34,7 +29,7 @@ def test_taken_port_is_exit_2_naming_the_port() -> None:
 
 def test_bad_scenario_is_exit_2() -> None:
     r = subprocess.run([sys.executable, "-m", "sitl", "--scenario", "nope", "--gcs", "none",
-                        "--companion", f"udpin:127.0.0.1:{_port()}"],
+                        "--companion", f"udpin:127.0.0.1:{free_udp_port()}"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "pipe-top" in r.stderr
 
@@ -43,7 +38,7 @@ def test_duration_and_truth_log(tmp_path) -> None:
     log = tmp_path / "truth.csv"
     r = subprocess.run([sys.executable, "-m", "sitl", "--scenario", "pipe-to-floor",
                         "--speedup", "50", "--duration", "2", "--truth-log", str(log),
-                        "--companion", f"udpin:127.0.0.1:{_port()}", "--gcs", "none"],
+                        "--companion", f"udpin:127.0.0.1:{free_udp_port()}", "--gcs", "none"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert len(log.read_text().splitlines()) == 1 + 200
@@ -51,7 +46,7 @@ def test_duration_and_truth_log(tmp_path) -> None:
 
 def test_sigterm_is_a_graceful_stop() -> None:
     p = subprocess.Popen([sys.executable, "-m", "sitl", "--companion",
-                          f"udpin:127.0.0.1:{_port()}", "--gcs", "none"],
+                          f"udpin:127.0.0.1:{free_udp_port()}", "--gcs", "none"],
                          stderr=subprocess.PIPE, text=True)
     assert p.stderr is not None
     first = p.stderr.readline()  # printed once the handlers are installed

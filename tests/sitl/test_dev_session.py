@@ -17,10 +17,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from sitl_rig import Peer, free_port
+from sitl_rig import Peer
 
 from bimppi_link.gcs.commands import ExitCode, arm_command
 from bimppi_link.gcs.connection import GcsConnection
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     AUTOPILOT_COMPID,
     COMPANION_COMPID,
@@ -44,7 +45,7 @@ def alive(pid: int) -> bool:
 
 class Session:
     def __init__(self, tmp: Path, *extra: str) -> None:
-        self.gcs_port, self.out_port = free_port(), free_port()
+        self.gcs_port, self.out_port = free_udp_port(), free_udp_port()
         self.out = Peer(self.gcs_port, 200, listen_port=self.out_port)
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "bimppi_link", "dev", "--gcs-port", str(self.gcs_port),
@@ -135,7 +136,7 @@ def test_no_child_outlives_a_killed_session(session: Session) -> None:
 
 
 def test_a_taken_port_and_a_bad_out_are_named(tmp_path: Path) -> None:
-    port = free_port()
+    port = free_udp_port()
     holder = Router(port, [], [])
     try:
         r = subprocess.run([sys.executable, "-m", "bimppi_link", "dev", "--gcs-port",
@@ -175,7 +176,7 @@ def test_with_mavproxy(tmp_path: Path) -> None:
 
 def test_a_child_that_fails_ends_the_session_with_its_log(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "bimppi_link", "dev", "--gcs-port",
-                        str(free_port()), "--log-dir", str(tmp_path), "--vehicle-config",
+                        str(free_udp_port()), "--log-dir", str(tmp_path), "--vehicle-config",
                         str(tmp_path / "missing.yaml")], cwd=REPO, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 1, r.stdout + r.stderr
@@ -186,7 +187,7 @@ def test_a_child_that_fails_ends_the_session_with_its_log(tmp_path: Path) -> Non
 
 def test_the_router_answers_only_the_system_that_asked() -> None:
     vehicle = Peer(None, 1, 1)  # stands in for the vehicle's GCS port
-    gcs_port = free_port()
+    gcs_port = free_udp_port()
     router = Router(gcs_port, [vehicle.sock.getsockname()[1]], [])
     a, b = Peer(gcs_port, 255), Peer(gcs_port, 200)
     try:

@@ -15,6 +15,7 @@ import threading
 
 import pytest
 
+from bimppi_link.processes import free_udp_port
 from sitl import config as sim_config
 from sitl.json_backend import (
     MAGIC_16,
@@ -232,12 +233,6 @@ def test_lockstep_exchange_over_loopback_udp() -> None:
 
 
 # --- command line ---------------------------------------------------------------------------
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_cli_taken_port_is_exit_2_naming_the_port() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
         busy.bind(("127.0.0.1", 0))
@@ -249,7 +244,7 @@ def test_cli_taken_port_is_exit_2_naming_the_port() -> None:
 
 
 def test_cli_serves_a_scenario_start_pose_and_stops_on_sigterm(tmp_path) -> None:
-    port = _free_port()
+    port = free_udp_port()
     log = tmp_path / "truth.csv"
     p = subprocess.Popen([sys.executable, "-m", "sitl", "--json-backend", "--json-port",
                           str(port), "--scenario", "bottom-top-start", "--truth-log", str(log)],

@@ -9,8 +9,9 @@ from collections.abc import Iterator
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from sitl_rig import Rig, free_port
+from sitl_rig import Rig
 
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_REQUEST_MESSAGE,
@@ -82,7 +83,7 @@ def test_gcs_and_out_options() -> None:
 
 @given(st.lists(st.integers(1, 12), max_size=60), st.integers(1, 4))
 def test_peers_are_the_most_recently_heard(ports: list[int], max_peers: int) -> None:
-    link = UdpLink("gcs", f"udpin:127.0.0.1:{free_port()}", 1, 2000, max_peers)
+    link = UdpLink("gcs", f"udpin:127.0.0.1:{free_udp_port()}", 1, 2000, max_peers)
     try:
         for p in ports:
             link.learn(("127.0.0.1", p))

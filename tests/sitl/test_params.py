@@ -14,6 +14,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from sitl_rig import Peer, Rig
 
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
     ARM_DISARM_FORCE,
@@ -206,13 +207,11 @@ def test_the_default_timeout_holds_after_100_ms(rig: Rig) -> None:
 
 def test_a_bad_frame_file_stops_the_sitl_with_its_name(tmp_path: Any, monkeypatch: Any,
                                                        capsys: Any) -> None:
-    from sitl_rig import free_port
-
     from sitl import cli
 
     bad = tmp_path / "frame.parm"
     bad.write_text("FRAME_CLASS 1\nBOGUS_PARAM 3\n")
     monkeypatch.setattr(params, "FRAME_FILE", bad)
-    assert cli.main(["--companion", f"udpin:127.0.0.1:{free_port()}", "--gcs", "none",
+    assert cli.main(["--companion", f"udpin:127.0.0.1:{free_udp_port()}", "--gcs", "none",
                      "--duration", "0.01", "--quiet"]) == 2
     assert "parameters with no known type: BOGUS_PARAM" in capsys.readouterr().err

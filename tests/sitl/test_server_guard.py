@@ -8,9 +8,10 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from sitl_rig import Peer, free_port
+from sitl_rig import Peer
 
 from bimppi_link.gcs.commands import TextAssembler
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import MAV_CMD_DO_SET_MODE, TEXT_DROPPED_FORMAT
 from bimppi_link.texts import KIND_BURST, KIND_PER_S
 from sitl import config as sim_config
@@ -21,7 +22,7 @@ from sitl.sim import SimVehicle
 class Rig:
     def __init__(self) -> None:
         self.vehicle = SimVehicle(sim_config.from_mapping({}), 0)
-        self.links = [UdpLink(name, f"udpin:127.0.0.1:{free_port()}", 1,
+        self.links = [UdpLink(name, f"udpin:127.0.0.1:{free_udp_port()}", 1,
                               self.vehicle.tick_us) for name in ("companion", "gcs")]
         self.server = Server(self.vehicle, self.links, log=lambda s: None)
         ports = [link.sock.getsockname()[1] for link in self.links]
