@@ -352,7 +352,7 @@ class CaseResult:
 def collect(suite: str, env: dict[str, str] | None = None,
             extra: list[str] | None = None) -> list[str]:
     """Test names (function[params]) that `pytest --collect-only` finds under `suite`."""
-    r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
+    r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-n", "0",
                         "-p", "no:cacheprovider", suite, *(extra or [])],
                        cwd=REPO, env=_env(env), capture_output=True, text=True, timeout=300)
     names = [line.split("::", 1)[1] for line in r.stdout.splitlines() if "::" in line]
@@ -371,8 +371,10 @@ def run_suite(suite: str, url: str, out_dir: Path, env: dict[str, str] | None = 
     out = out_dir / f"{name}.out"
     e = {"BIMPPI_AUTOPILOT_URL": url, **(env or {})}
     with out.open("w") as fh:
-        r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-rA",
-                            "-o", "junit_family=xunit1", f"--junitxml={xml}", suite,
+        # -n 0: one process, in order (the suite flies the one autopilot at `url`)
+        r = subprocess.run([sys.executable, "-m", "pytest", "-n", "0", "-p",
+                            "no:cacheprovider", "-rA", "-o", "junit_family=xunit1",
+                            f"--junitxml={xml}", suite,
                             *(extra or [])],
                            cwd=REPO, env=_env(e), stdout=fh, stderr=subprocess.STDOUT,
                            timeout=timeout_s)

@@ -43,12 +43,18 @@ def _accepted(gcs: Gcs, frame: bytes | None = None) -> tuple[bool, list[str]]:
     return ack.result == 0, texts
 
 
-@pytest.mark.parametrize("ahead", [TIMESTAMP_MAX - wall_timestamp(), 10 * 100_000])
-def test_a_forged_frame_does_not_lock_the_gcs_out(tmp_path: Path, ahead: int) -> None:
+# The forger's timestamp: the largest there is, or 10 s (in 10 us units) ahead of now.
+# Named, not computed here: collection must not depend on the clock.
+FORGED_AHEAD = {"at-the-limit": None, "ten-seconds-ahead": 10 * 100_000}
+
+
+@pytest.mark.parametrize("forged", list(FORGED_AHEAD))
+def test_a_forged_frame_does_not_lock_the_gcs_out(tmp_path: Path, forged: str) -> None:
+    ahead = FORGED_AHEAD[forged]
+    stamp = TIMESTAMP_MAX - 10 if ahead is None else wall_timestamp() + ahead
     h = Harness(tmp_path, signing=True)
     try:
-        forger = Gcs(h.gcs_port, key=bytes(32), link_id=0,
-                     timestamp=min(wall_timestamp() + ahead, TIMESTAMP_MAX - 10))
+        forger = Gcs(h.gcs_port, key=bytes(32), link_id=0, timestamp=stamp)
         ok, texts = _accepted(forger)
         assert not ok and any("bad signature" in t for t in texts)
         forger.close()
