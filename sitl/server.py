@@ -264,13 +264,15 @@ class Server:
                  on_tick: Callable[[SimVehicle], None] | None = None,
                  log: Callable[[str], None] | None = None,
                  lockstep_wait_s: float | None = None,
-                 params: ParamStore | None = None) -> None:
+                 params: ParamStore | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         """`params`: the firmware's parameters (default: as booted from the frame's file
         and the vehicle's configuration, sitl/params.py). `lockstep_wait_s`: None =
         wall-clock pacing only; else, while the companion streams, wait up to this many
         wall seconds for its answer to each ATTITUDE sample before simulating on (a
         companion that stalls then makes no HOLD: its host's load cannot show in the
-        flight). The speedup stays the upper bound of the pace."""
+        flight). The speedup stays the upper bound of the pace. `clock`: the wall clock
+        (seconds) that paces `run`."""
         self.v = vehicle
         self.ap = vehicle.autopilot
         self.links = links
@@ -284,6 +286,7 @@ class Server:
         self._socks = [link.fd for link in links]
         self._by_sock = {link.fd: link for link in links}
         self.lockstep_wait_s = lockstep_wait_s
+        self.clock = clock
         # the companion's link: the one named so, else the first (sitl.cli's order)
         self._companion = next((k for k in links if k.name == "companion"),
                                links[0] if links else None)
@@ -293,6 +296,10 @@ class Server:
         self._lockstep_released = False
         self.lockstep_waits = 0  # samples whose answer was waited for
         self.lockstep_timeouts = 0  # ... and did not come in lockstep_wait_s
+        # Wall-clock pacing behind the clock: ticks run back to back, and their streams go
+        # out once, from the burst's last tick (as an autopilot loop that ran late sends
+        # one ATTITUDE, never two at once for its companion to choose between).
+        self._catching_up = False
         # HOLD/resume texts are what the companion acts on: never suppressed (they follow
         # the stream's timeouts, not the input rate).
         self._texts = texts.TextLimiter(exempt=(TEXT_STREAM_LOST, TEXT_STREAM_RESUMED))
@@ -569,6 +576,8 @@ class Server:
             for link in self.links:
                 self._param_value(link, index)
         self._param_news.clear()
+        if self._catching_up:
+            return  # each stream keeps its phase: due again on the burst's last tick
         hb = ap.mode_changed or t >= self._hb_next
         if hb:
             ap.mode_changed = False
@@ -606,9 +615,9 @@ class Server:
         """Lock-step: hold simulated time until the companion answered the last sample."""
         self.lockstep_waits += 1
         assert self.lockstep_wait_s is not None
-        deadline = time.monotonic() + self.lockstep_wait_s
+        deadline = self.clock() + self.lockstep_wait_s
         while self._awaiting_answer and not self.stop:
-            left = deadline - time.monotonic()
+            left = deadline - self.clock()
             if left <= 0.0:
                 self.lockstep_timeouts += 1
                 self._lockstep_released = True
@@ -633,11 +642,11 @@ class Server:
         # rest is dropped (simulated time slows). Kept well under INSP_TMO_MS, or a stalled
         # host would make the vehicle HOLD although the companion never stopped streaming.
         max_lag_us = min(20_000, INSP_TMO_MS_DEFAULT * 1000 // 5)
-        wall0 = time.monotonic()
+        wall0 = self.clock()
         sim0 = self.v.t_us
         self._emit()
         while not self.stop:
-            now = time.monotonic()
+            now = self.clock()
             target = sim0 + (now - wall0) * rate
             if target - self.v.t_us > max_lag_us:
                 # The machine cannot keep up: drop the debt (simulated time stays right).
@@ -649,14 +658,17 @@ class Server:
                 self.poll(0.0)
                 if self._awaiting_answer:
                     self._await_answer()  # the wall time spent is a stall: not caught up
-                    if self.v.t_us + tick_us > sim0 + (time.monotonic() - wall0) * rate:
+                    if self.v.t_us + tick_us > sim0 + (self.clock() - wall0) * rate:
                         break
+                self._catching_up = self.lockstep_wait_s is None and n + 1 < 2000 \
+                    and self.v.t_us + 2 * tick_us <= target
                 self.step()
                 n += 1
+            self._catching_up = False
             if self.stop:
                 break
             next_wall = wall0 + (self.v.t_us + tick_us - sim0) / rate
-            self.poll(max(0.0, min(0.05, next_wall - time.monotonic())))
+            self.poll(max(0.0, min(0.05, next_wall - self.clock())))
         return 0
 
     def close(self) -> None:
