@@ -202,7 +202,8 @@ def line(name: str, r: dict[str, Any]) -> str:
         return f"  {name:9} ERROR {r['error']}"
     return (f"  {name:9} p50 {r['p50_ms']:6.2f} ms  p99 {r['p99_ms']:6.2f}  max "
             f"{r['max_ms']:7.2f}  skipped {r['skipped']:5d} of {r['attitudes']:6d} "
-            f"({r['skipped_pct']:4.1f} %)  cpu {r.get('cpu_pct', float('nan')):5.1f} % "
+            f"({r['skipped_pct']:4.1f} %; sent bunched {r['attitudes_bunched']})  cpu "
+            f"{r.get('cpu_pct', float('nan')):5.1f} % "
             f"({r.get('cpu_us_per_answer', float('nan')):5.0f} us/answer)  longest gap "
             f"{r['longest_gap_ms']:6.1f} ms" + (f"  HOLDs {r['holds']}" if "holds" in r
                                                 else ""))

@@ -25,6 +25,9 @@ MSG_ATTITUDE = 30
 MSG_SET_ACTUATOR_CONTROL_TARGET = 139
 MAX_DATAGRAM = 65535
 GAP_BINS_MS = (2.5, 5.0, 10.0, 20.0, 50.0, 100.0)  # upper edges; the last bin is > 100 ms
+# An attitude this soon after the one before was sent in one burst with it (a period at
+# 400 Hz is 2.5 ms): the sender's doing, whatever the answerer then does with the pair.
+BUNCHED_MS = 0.5
 
 
 def message_ids(datagram: bytes) -> list[int]:
@@ -122,6 +125,7 @@ class Recorder:
             "longest_attitude_gap_ms": max(self.attitude_gaps_ms) if self.attitude_gaps_ms
             else float("nan"),
             "attitude_gap_histogram": gap_histogram(self.attitude_gaps_ms),
+            "attitudes_bunched": sum(1 for g in self.attitude_gaps_ms if g < BUNCHED_MS),
         }
 
 

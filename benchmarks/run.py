@@ -95,7 +95,7 @@ def sitl_part(seconds: float, repeat: int) -> dict[str, Any]:
 
 
 E2E_KEYS = ("p50_ms", "p99_ms", "max_ms", "skipped_pct", "skipped", "cpu_pct",
-            "cpu_us_per_answer", "longest_gap_ms")
+            "cpu_us_per_answer", "longest_gap_ms", "attitudes_bunched")
 
 
 def _collect(rows: list[dict[str, Any]]) -> dict[str, Any]:

@@ -81,6 +81,14 @@ def test_two_attitudes_together_with_two_frames_are_both_answered() -> None:
     rec.on_frame(1.0005)
     s = rec.summary()
     assert s["skipped"] == 0 and s["unanswered"] == 1 and s["extra_frames"] == 1
+    assert s["attitudes_bunched"] == 1
+
+
+def test_only_attitudes_sent_together_count_as_bunched() -> None:
+    rec = bench("probe").Recorder()
+    for t in (1.0, 1.0025, 1.0026, 1.0051, 1.0100, 1.0101, 1.0102):
+        rec.on_attitude(t)
+    assert rec.summary()["attitudes_bunched"] == 3
 
 
 def test_gap_histogram_bins_by_upper_edge() -> None:
