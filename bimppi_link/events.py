@@ -48,7 +48,8 @@ class Guard(StrEnum):
     PUSH = "push"
     ENVELOPE = "envelope"  # the motors cannot fly the plan's profile at some angle
     AUTOPILOT = "autopilot"
-    CONTRACT = "contract"
+    ECHO = "echo"  # no echo from the autopilot yet, so no contract version: it comes
+    CONTRACT = "contract"  # the autopilot's contract version is not this companion's
     # jobs (docs/jobs.md): the checks of job_plan.check_job, and the job's own state
     KEEP_OUT = "keep-out"  # a move enters a keep-out sector (or its clearance)
     HOLD = "hold"  # a stop the controller cannot hold against gravity

@@ -48,7 +48,8 @@ RETRY_PAUSE_S = 0.2
 # Refusals that pass on their own: `until_accepted` repeats the command while the
 # companion's refusal names one of these guards.
 PASSING_GUARDS = frozenset({Guard.BUSY, Guard.STATIC, Guard.COLLECTIVE, Guard.CONTACT,
-                            Guard.FRESH, Guard.END, Guard.AUTOPILOT, Guard.ARMED})
+                            Guard.FRESH, Guard.END, Guard.AUTOPILOT, Guard.ARMED,
+                            Guard.ECHO})
 
 
 def echo_print(text: str) -> None:

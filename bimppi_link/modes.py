@@ -403,7 +403,7 @@ class ModeManager:
         # The companion relies on the v3 HOLD (the angle is held); a v1/v2 autopilot's HOLD
         # lets the vehicle roll, so I is refused with it rather than flown.
         if tel.peer_contract is None:
-            return deny(Guard.CONTRACT, "no ACTUATOR_CONTROL_TARGET echo from the autopilot yet "
+            return deny(Guard.ECHO, "no ACTUATOR_CONTROL_TARGET echo from the autopilot yet "
                                      "(its contract version is unknown)")
         if tel.peer_contract != AUTOPILOT_CONTRACT_VERSION:
             return deny(Guard.CONTRACT, f"autopilot implements contract v{tel.peer_contract}, "

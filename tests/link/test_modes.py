@@ -637,7 +637,9 @@ def test_i_is_refused_with_an_autopilot_of_another_contract(params: Params, peer
     d = Driver(params, telemetry(peer_contract=peer))
     d.settle()
     decision = d.m.request_regime(2, d.tel)
-    assert not decision.accepted and decision.guard == "contract", decision
+    # not heard yet is a passing refusal (the echo comes), another version a lasting one
+    assert not decision.accepted, decision
+    assert decision.guard == ("echo" if peer is None else "contract"), decision
     assert ("unknown" if peer is None else f"v{peer}") in decision.reason
     assert d.m.regime.name == "N"
 

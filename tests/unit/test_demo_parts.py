@@ -10,7 +10,8 @@ import yaml
 
 from bimppi_link.demo import PLAN_KINDS
 from bimppi_link.demo_scenario import HOLD_COLLECTIVE_PWM, scenario, scenario_yaml
-from bimppi_link.harness import arm_command, raw_command
+from bimppi_link.events import Guard, deny, guard_of_refusal, refusal_text
+from bimppi_link.harness import PASSING_GUARDS, arm_command, raw_command
 from bimppi_link.processes import node_args, sitl_args
 from bimppi_link.protocol import MAV_CMD_COMPONENT_ARM_DISARM, CopterMode
 from sitl.pilot import load
@@ -56,3 +57,13 @@ def test_raw_commands_pad_their_params() -> None:
     assert cmd.command == 31010 and cmd.params == (0.0, 6.0, 1.0, 0.0, 0.0, 0.0, 0.0)
     assert arm_command().command == MAV_CMD_COMPONENT_ARM_DISARM
     assert arm_command().params[0] == 1.0 and arm_command(False).params[0] == 0.0
+
+
+def test_the_ground_station_asks_again_while_the_autopilot_echo_is_awaited() -> None:
+    # Found in a lossy-link run: I asked for before the first echo through the lossy link
+    # was refused ("no ACTUATOR_CONTROL_TARGET echo ... yet") and the test gave up, though
+    # the echo comes; another contract version does not, and is not asked again.
+    unknown = deny(Guard.ECHO, "no ACTUATOR_CONTROL_TARGET echo from the autopilot yet")
+    other = deny(Guard.CONTRACT, "autopilot implements contract v2, this companion needs v3")
+    assert guard_of_refusal(refusal_text("SET_MODE", unknown)) in PASSING_GUARDS
+    assert guard_of_refusal(refusal_text("SET_MODE", other)) not in PASSING_GUARDS
