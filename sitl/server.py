@@ -256,6 +256,8 @@ class ServerStats:
 # a frame before simulated time goes on (as ArduPilot's JSON backend waits for its physics).
 # "Streams" = a valid frame arrived within this much simulated time.
 LOCKSTEP_ENGAGED_US = 50_000
+# At most this many ticks in one catch-up burst, then the pacing is looked at again.
+MAX_BURST_TICKS = 2000
 
 
 class Server:
@@ -296,10 +298,6 @@ class Server:
         self._lockstep_released = False
         self.lockstep_waits = 0  # samples whose answer was waited for
         self.lockstep_timeouts = 0  # ... and did not come in lockstep_wait_s
-        # Wall-clock pacing behind the clock: ticks run back to back, and their streams go
-        # out once, from the burst's last tick (as an autopilot loop that ran late sends
-        # one ATTITUDE, never two at once for its companion to choose between).
-        self._catching_up = False
         # HOLD/resume texts are what the companion acts on: never suppressed (they follow
         # the stream's timeouts, not the input rate).
         self._texts = texts.TextLimiter(exempt=(TEXT_STREAM_LOST, TEXT_STREAM_RESUMED))
@@ -564,7 +562,8 @@ class Server:
             for link in self.links:
                 link.mav.statustext_send(severity, chunk, text_id, seq)
 
-    def _emit(self) -> None:
+    def _emit(self, streams: bool = True) -> None:
+        """Texts, events and parameter news; then, if `streams`, the periodic streams."""
         t = self.v.t_us
         ap = self.ap
         for sev, text in ap.drain_texts():
@@ -576,8 +575,8 @@ class Server:
             for link in self.links:
                 self._param_value(link, index)
         self._param_news.clear()
-        if self._catching_up:
-            return  # each stream keeps its phase: due again on the burst's last tick
+        if not streams:
+            return  # each stream keeps its phase: due again at the next tick that sends
         hb = ap.mode_changed or t >= self._hb_next
         if hb:
             ap.mode_changed = False
@@ -625,11 +624,11 @@ class Server:
             self.poll(min(left, 0.01))
         self._awaiting_answer = False
 
-    def step(self) -> None:
+    def step(self, streams: bool = True) -> None:
         if self.on_tick is not None:
             self.on_tick(self.v)
         self.v.tick()
-        self._emit()
+        self._emit(streams)
         if self.end_us is not None and self.v.t_us >= self.end_us:
             self.stop = True
 
@@ -654,17 +653,20 @@ class Server:
                 wall0 = now
                 target = sim0
             n = 0
-            while self.v.t_us + tick_us <= target and not self.stop and n < 2000:
+            while self.v.t_us + tick_us <= target and not self.stop and n < MAX_BURST_TICKS:
                 self.poll(0.0)
                 if self._awaiting_answer:
                     self._await_answer()  # the wall time spent is a stall: not caught up
                     if self.v.t_us + tick_us > sim0 + (self.clock() - wall0) * rate:
                         break
-                self._catching_up = self.lockstep_wait_s is None and n + 1 < 2000 \
-                    and self.v.t_us + 2 * tick_us <= target
-                self.step()
+                # Behind the wall clock the ticks run back to back; their streams go out
+                # once, from the burst's last tick (as an autopilot loop that ran late sends
+                # one ATTITUDE, never two at once for its companion to choose between).
+                # Lock-step never bursts: there every sample goes out.
+                last_of_burst = self.lockstep_wait_s is not None or n + 1 >= MAX_BURST_TICKS \
+                    or self.v.t_us + 2 * tick_us > target
+                self.step(streams=last_of_burst)
                 n += 1
-            self._catching_up = False
             if self.stop:
                 break
             next_wall = wall0 + (self.v.t_us + tick_us - sim0) / rate
