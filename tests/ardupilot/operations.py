@@ -14,10 +14,11 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from ardupilot_harness import REPO, ArduPilotSitl, free_udp_port
+from ardupilot_harness import REPO, ArduPilotSitl
 from pilot_link import MAV_LANDED_STATE_ON_GROUND, REVERSE, STABILIZE, LinkCut, PilotLink
 
 from bimppi_link.harness import Session
+from bimppi_link.processes import free_udp_port
 
 TUNED = REPO / "configs" / "tuned.yaml"
 CLIMB_US = 1500  # RC3 in REVERSE: climbs inverted (1450 already holds it on the underside)

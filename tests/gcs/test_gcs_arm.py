@@ -23,6 +23,7 @@ from bimppi_link.gcs.commands import (
     command_from_words,
     disarm_command,
 )
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     ARM_DISARM_FORCE,
     AUTOPILOT_COMPID,
@@ -33,7 +34,6 @@ from bimppi_link.protocol import (
 )
 
 from .mavproxy_run import REPO
-from .responder import free_udp_port
 
 
 class RawGcs:

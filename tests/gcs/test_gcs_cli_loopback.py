@@ -12,6 +12,7 @@ import pytest
 from bimppi_link.cli import main
 from bimppi_link.gcs.commands import ExitCode
 from bimppi_link.gcs.keys import keygen, load_key
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_PLAN_ABORT,
@@ -21,7 +22,7 @@ from bimppi_link.protocol import (
     MAV_RESULT_UNSUPPORTED,
 )
 
-from .responder import FakeCompanion, free_udp_port
+from .responder import FakeCompanion
 
 
 def run(*argv: str) -> int:

@@ -24,9 +24,9 @@ from bimppi_link.cli import main
 from bimppi_link.gcs.commands import ExitCode
 from bimppi_link.gcs.keys import keygen
 from bimppi_link.gcs.report import compute_metrics, read_csv
+from bimppi_link.processes import free_udp_port
 
 from .mavproxy_run import REPO, require_mavproxy, run_mavproxy
-from .responder import free_udp_port
 
 
 def _have(module: str) -> bool:

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 
 from bimppi_link.gcs.keys import keygen, load_key
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import MAV_CMD_DO_SET_MODE, MAV_RESULT_DENIED
 
 from .mavproxy_run import require_mavproxy, run_mavproxy
@@ -71,7 +72,6 @@ def test_signing_in_real_mavproxy(tmp_path: Path) -> None:
 
 
 def test_no_companion_in_real_mavproxy(tmp_path: Path) -> None:
-    from .responder import free_udp_port
 
     out = run_mavproxy(f"udpout:127.0.0.1:{free_udp_port()}",
                        ["bimppi set timeout 0.5", "bimppi abort"],

@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 
 from bimppi_link.link.endpoint import Endpoint
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import (
     AUTOPILOT_COMPID,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -19,7 +20,7 @@ from bimppi_link.protocol import (
 )
 
 from .mavproxy_run import require_mavproxy, run_mavproxy
-from .responder import FakeCompanion, free_udp_port
+from .responder import FakeCompanion
 
 pytestmark = pytest.mark.mavproxy
 

@@ -26,10 +26,10 @@ from bimppi_link.gcs.status import (
     status_line,
 )
 from bimppi_link.gcs.watch import plot_title, terminal, watch_line
+from bimppi_link.processes import free_udp_port
 from bimppi_link.protocol import AUTOPILOT_COMPID
 
 from .mavproxy_run import REPO
-from .responder import free_udp_port
 from .test_gcs_status import S, message
 
 

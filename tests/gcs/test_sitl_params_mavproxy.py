@@ -11,11 +11,11 @@ import threading
 import time
 from pathlib import Path
 
+from bimppi_link.processes import free_udp_port
 from sitl.config import AutopilotConfig
 from sitl.params import ParamStore
 
 from .mavproxy_run import REPO, require_mavproxy
-from .responder import free_udp_port
 
 
 class Console:
