@@ -133,6 +133,7 @@ class Gcs:
 
     def __init__(self, node_port: int, sysid: int = 255, key: bytes | None = None,
                  link_id: int | None = None, timestamp: int | None = None) -> None:
+        self.node_port = node_port
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{node_port}",
                                                source_system=sysid, source_component=190)
         self.conn.WIRE_PROTOCOL_VERSION = "2.0"

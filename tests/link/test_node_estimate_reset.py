@@ -56,14 +56,14 @@ def write_state(path: Path, estimate: dict | None, age_s: float) -> None:
 
 
 @contextmanager
-def companion(tmp: Path, vehicle: str) -> Iterator[tuple[Gcs, Path, int]]:
+def companion(tmp: Path, vehicle: str) -> Iterator[tuple[Gcs, Path]]:
     with node_beside_fakes(tmp, vehicle, sysid=SYSID) as (settings, gcs):
         gcs.heartbeat()
         # its statistics go out once it knows the autopilot: it answers commands from then
         assert gcs.conn.recv_match(type="NAMED_VALUE_FLOAT", blocking=True, timeout=5.0)
         state = settings.resolved_state_file()
         assert state is not None
-        yield gcs, state, int(settings.link.gcs_url.rsplit(":", 1)[1])
+        yield gcs, state
 
 
 def samples_reported(gcs: Gcs, timeout: float = 4.0) -> float | None:
@@ -80,7 +80,7 @@ def test_a_restart_keeps_the_estimate_and_the_reset_forgets_it(tmp_path: Path) -
     saved = learned_mapping()
     # older than a takeover allows: the estimate is kept anyway, as a parameter would be
     write_state(tmp_path / "logs" / "state.json", saved, resume_file.MAX_AGE_S + 60.0)
-    with companion(tmp_path, "adaptive") as (gcs, state, _):
+    with companion(tmp_path, "adaptive") as (gcs, state):
         assert samples_reported(gcs) == saved["samples"]
         ack, texts = gcs.command((SYSID, COMPANION_COMPID), MAV_CMD_ESTIMATE_RESET)
         assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, texts
@@ -93,12 +93,12 @@ def test_an_estimate_learned_under_another_configuration_is_discarded(tmp_path: 
     saved = learned_mapping()
     saved["under"]["vehicle"]["mass_kg"] += 0.3  # a payload the configuration now shows
     write_state(tmp_path / "logs" / "state.json", saved, 5.0)
-    with companion(tmp_path, "adaptive") as (gcs, _, _):
+    with companion(tmp_path, "adaptive") as (gcs, _):
         assert samples_reported(gcs) == 0.0
 
 
 def test_the_reset_is_refused_where_nothing_is_identified(tmp_path: Path) -> None:
-    with companion(tmp_path, "tuned") as (gcs, _, _):
+    with companion(tmp_path, "tuned") as (gcs, _):
         ack, texts = gcs.command((SYSID, COMPANION_COMPID), MAV_CMD_ESTIMATE_RESET)
         assert ack is not None and ack.result == MAV_RESULT_DENIED
         assert any(t.startswith("ESTIMATE_RESET refused: estimate: ") for t in texts), texts
@@ -116,7 +116,7 @@ def gcs_cli(port: int, *argv: str) -> int:
 ])
 def test_bimppi_gcs_estimate_reset(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                    vehicle: str, code: ExitCode, printed: str) -> None:
-    with companion(tmp_path, vehicle) as (_, _, port):
-        assert gcs_cli(port, "estimate", "reset") == code
+    with companion(tmp_path, vehicle) as (gcs, _):
+        assert gcs_cli(gcs.node_port, "estimate", "reset") == code
     out = capsys.readouterr()
     assert printed in out.out + out.err, out
