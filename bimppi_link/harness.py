@@ -31,9 +31,11 @@ from .protocol import (
     DEFAULT_GCS_SYSID,
     DEFAULT_SYSID,
     MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_TEMPORARILY_REJECTED,
+    MSG_ATTITUDE,
     PlanKind,
     Regime,
 )
@@ -45,6 +47,12 @@ POLL_S = 0.02  # how often the waits look again
 ACK_POLL_S = 0.01
 TEXT_AFTER_ACK_S = 0.05  # a refusal's STATUSTEXT follows its COMMAND_ACK
 RETRY_PAUSE_S = 0.2
+# What this ground station reads of the autopilot's ATTITUDE is its clock (`Seen.sim_t`).
+# It asks for that rate on its own link, as MAVProxy's `streamrate` does: the autopilot's
+# default (the companion's 200 Hz) cost the lock-step flights half their wall time, the
+# reader parsing it and the SITL sending it.
+AP_ATTITUDE_HZ = 50.0
+RATE_REQUEST_PAUSE_S = 1.0  # wall: at most one request a second (lost, or a restart)
 # Refusals that pass on their own: `until_accepted` repeats the command while the
 # companion's refusal names one of these guards.
 PASSING_GUARDS = frozenset({Guard.BUSY, Guard.STATIC, Guard.COLLECTIVE, Guard.CONTACT,
@@ -100,6 +108,8 @@ class GroundStation:
         self._stop = threading.Event()
         self.echo = echo_print if os.environ.get("BIMPPI_DEMO_VERBOSE") else None
         self._upload: UploadTracker | None = None  # a job upload the reader feeds
+        self._attitude_ms: int | None = None  # the newest ATTITUDE's time_boot_ms
+        self._rate_asked = -1e9  # wall time of the last ATTITUDE rate request
         self._thread = threading.Thread(target=self._run, daemon=True, name="gcs")
         self._thread.start()
 
@@ -151,12 +161,26 @@ class GroundStation:
                     self.echo(f"  [{source}] {text}")
             elif kind == "ATTITUDE" and who == AUTOPILOT:
                 s.sim_t = m.time_boot_ms / 1000.0
+                self._keep_attitude_rate(m)
             elif kind == "COMMAND_ACK":
                 s.acks.append((who, m))
             elif kind == "NAMED_VALUE_FLOAT" and comp == COMPANION_COMPID:
                 s.named[str(m.name)] = float(m.value)
             elif kind == "NAMED_VALUE_INT" and comp == AUTOPILOT_COMPID:
                 s.ap_counters[str(m.name)] = int(m.value)
+
+    def _keep_attitude_rate(self, m: Any) -> None:
+        """Ask for AP_ATTITUDE_HZ while ATTITUDE comes faster (first contact, a lost
+        request, an autopilot restart back at its default)."""
+        last, self._attitude_ms = self._attitude_ms, m.time_boot_ms
+        now = time.monotonic()
+        if last is None or not 0 <= m.time_boot_ms - last < 500 / AP_ATTITUDE_HZ \
+                or now - self._rate_asked < RATE_REQUEST_PAUSE_S:
+            return
+        self._rate_asked = now
+        self.links[AUTOPILOT].conn.mav.command_long_send(
+            m.get_srcSystem(), AUTOPILOT_COMPID, MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            MSG_ATTITUDE, 1e6 / AP_ATTITUDE_HZ, 0, 0, 0, 0, 0)
 
     def upload_job(self, job: Any, timeout: float) -> Verdict | None:
         """`job` (a job.JobFile) to the companion by the mission protocol, as `bimppi gcs
