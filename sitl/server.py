@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from bimppi_link import texts
 from bimppi_link.accounting import InputCounts, reason_of
 from bimppi_link.link.endpoint import Endpoint, parse_url
+from bimppi_link.link.hot_codec import attitude_encoder
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
     ARM_DISARM_FORCE,
@@ -142,6 +143,7 @@ class UdpLink:
         self._reply_to: Address | None = None
         self.mav = self.endpoint.mav
         self.mav.file = self  # sent to self.peers (or the one replied to) only
+        self.encode_attitude = attitude_encoder(self.mav).encode  # pymavlink's bytes, faster
         self.tick_us = tick_us
         self.intervals = dict(DEFAULT_INTERVALS_US)
         self.echo_interval: int | None = None  # None: tied to SERVO_OUTPUT_RAW
@@ -512,8 +514,8 @@ class Server:
             self._heartbeat(link)
         elif msg_id == MSG_ATTITUDE:
             e = v.estimate
-            mav.attitude_send(ms, e.roll, e.pitch, e.yaw, e.rollspeed, e.pitchspeed,
-                              e.yawspeed)
+            link.write(link.encode_attitude(ms, e.roll, e.pitch, e.yaw, e.rollspeed,
+                                            e.pitchspeed, e.yawspeed))
         elif msg_id == MSG_RC_CHANNELS:
             rc = self.ap.channels()
             mav.rc_channels_send(ms, 16, *rc[:18], 255)

@@ -1,5 +1,6 @@
-"""The companion's two hot messages without pymavlink's generic machinery: ATTITUDE decoded
-and SET_ACTUATOR_CONTROL_TARGET (the frame) encoded with precompiled structures.
+"""The hot messages without pymavlink's generic machinery: ATTITUDE decoded and
+SET_ACTUATOR_CONTROL_TARGET (the frame) encoded for the companion, ATTITUDE encoded for the
+SITL vehicle, with precompiled structures.
 
 Everything else on the wire stays with pymavlink. The layouts, ids and CRC_EXTRA bytes are
 read from pymavlink's own message classes (one place for each fact), and the output is
@@ -44,39 +45,38 @@ def x25_crc(data: bytes | bytearray) -> int:
     return _REFLECT8[c >> 8] | (_REFLECT8[c & 0xFF] << 8)
 
 
-class FrameEncoder:
-    """SET_ACTUATOR_CONTROL_TARGET for one link, sharing its pymavlink encoder's state.
+class MessageEncoder:
+    """One message type for one link, sharing the link's pymavlink encoder's state.
 
     `mav` is the link's pymavlink MAVLink object: its seq, srcSystem, srcComponent and
     signing are read at every call (a learned sysid or a key set later take effect), and
     seq and the signing timestamp advance as pymavlink's send would advance them.
+    `encode` takes the message's fields in wire order (pymavlink's `ordered_fieldnames`,
+    arrays flattened), as its `unpacker` packs them.
     """
 
-    __slots__ = ("_mav", "_pack")
+    __slots__ = ("_crc_extra", "_id_high", "_id_low", "_mav", "_pack")
 
-    MSG_ID = _FRAME.id
-    CRC_EXTRA = _FRAME.crc_extra
-
-    def __init__(self, mav: Any) -> None:
+    def __init__(self, mav: Any, message: type) -> None:
         self._mav = mav
-        self._pack = _FRAME.unpacker.pack
+        self._pack = message.unpacker.pack  # type: ignore[attr-defined]
+        self._id_low, self._id_high = message.id & 0xFFFF, message.id >> 16  # type: ignore[attr-defined]
+        self._crc_extra = message.crc_extra  # type: ignore[attr-defined]
 
-    def encode(self, time_usec: int, group_mlx: int, target_system: int,
-               target_component: int, controls: list[float] | tuple[float, ...]) -> bytes:
-        """The frame's bytes, as `mav.set_actuator_control_target_encode(...)` packed by
-        `mav` would be; advances `mav.seq` (and the signing timestamp) by one."""
+    def encode(self, *wire_fields: Any) -> bytes:
+        """The message's bytes, as `mav.send(mav.<message>_encode(...))` would write them;
+        advances `mav.seq` (and the signing timestamp) by one."""
         mav = self._mav
-        payload = self._pack(time_usec, *controls, group_mlx, target_system, target_component)
+        payload = self._pack(*wire_fields)
         # MAVLink 2 drops trailing zero bytes (at least one byte stays)
         payload = payload.rstrip(b"\0") or payload[:1]
         signing = mav.signing
         signed = signing.sign_outgoing
-        msg_id = self.MSG_ID
         buf = bytearray(_HEADER.pack(STX_V2, len(payload), IFLAG_SIGNED if signed else 0, 0,
                                      mav.seq, mav.srcSystem, mav.srcComponent,
-                                     msg_id & 0xFFFF, msg_id >> 16))
+                                     self._id_low, self._id_high))
         buf += payload
-        buf.append(self.CRC_EXTRA)
+        buf.append(self._crc_extra)
         crc = x25_crc(memoryview(buf)[1:])
         del buf[-1]
         buf += _CRC.pack(crc)
@@ -88,6 +88,30 @@ class FrameEncoder:
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(buf)
         return bytes(buf)
+
+
+class FrameEncoder:
+    """SET_ACTUATOR_CONTROL_TARGET (the companion's frame) for one link (MessageEncoder)."""
+
+    __slots__ = ("_encode",)
+
+    MSG_ID = _FRAME.id
+
+    def __init__(self, mav: Any) -> None:
+        self._encode = MessageEncoder(mav, _FRAME).encode
+
+    def encode(self, time_usec: int, group_mlx: int, target_system: int,
+               target_component: int, controls: list[float] | tuple[float, ...]) -> bytes:
+        """The frame's bytes, as `mav.set_actuator_control_target_encode(...)` packed by
+        `mav` would be; advances `mav.seq` (and the signing timestamp) by one."""
+        return self._encode(time_usec, *controls, group_mlx, target_system, target_component)
+
+
+def attitude_encoder(mav: Any) -> MessageEncoder:
+    """ATTITUDE for one link (what the SITL vehicle sends most): `encode(time_boot_ms, roll,
+    pitch, yaw, rollspeed, pitchspeed, yawspeed)`, ATTITUDE's wire order being its declared
+    order."""
+    return MessageEncoder(mav, _ATTITUDE)
 
 
 class Attitude:

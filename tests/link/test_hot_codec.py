@@ -11,7 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from bimppi_link.link.hot_codec import Attitude, FrameEncoder, decode_attitude, x25_crc
+from bimppi_link.link.hot_codec import (
+    Attitude,
+    FrameEncoder,
+    MessageEncoder,
+    decode_attitude,
+    x25_crc,
+)
 
 # every float32 bit pattern (NaN and infinities too), exact zeros for MAVLink 2's trailing-zero
 # cut, and values in the range frames carry
@@ -58,6 +64,26 @@ def test_frame_is_pymavlinks_frame(usec, group, target, target_comp, controls, s
         mine = encoder.encode(usec, group, target, target_comp, controls)
         theirs.send(theirs.set_actuator_control_target_encode(usec, group, target,
                                                               target_comp, controls))
+        assert mine == sink.buf
+        assert ours.seq == theirs.seq
+        assert ours.signing.timestamp == theirs.signing.timestamp
+
+
+@settings(max_examples=300, deadline=None)
+@given(boot_ms=st.integers(0, 2**32 - 1), fields=st.lists(value, min_size=6, max_size=6),
+       sysid=byte, compid=byte, seq=byte,
+       key=st.one_of(st.none(), st.binary(min_size=32, max_size=32)), link_id=byte,
+       stamp=st.integers(0, 2**48 - 2), messages=st.integers(1, 3))
+def test_encoded_attitude_is_pymavlinks_attitude(boot_ms, fields, sysid, compid, seq, key,
+                                                 link_id, stamp, messages):
+    """What the SITL vehicle sends: ATTITUDE's wire order is its declared order."""
+    assert mavlink2.MAVLink_attitude_message.ordered_fieldnames == \
+        mavlink2.MAVLink_attitude_message.fieldnames
+    ours, theirs, sink = pair(sysid, compid, seq, key, link_id, stamp)
+    encoder = MessageEncoder(ours, mavlink2.MAVLink_attitude_message)
+    for _ in range(messages):
+        mine = encoder.encode(boot_ms, *fields)
+        theirs.send(theirs.attitude_encode(boot_ms, *fields))
         assert mine == sink.buf
         assert ours.seq == theirs.seq
         assert ours.signing.timestamp == theirs.signing.timestamp
