@@ -72,7 +72,7 @@ def install(log_path: str, threshold_s: float) -> None:
     for cls, name, label in ((logs.Logs, "sample", "sample log row"),
                              (logs.Logs, "flush", "log flush"),
                              (node.Node, "_text", "statustext"),
-                             (node.Node, "_report_stats", "stats report"),
+                             (node.Node, "_report_step", "stats report"),
                              (node.Node, "_write_state_file", "state file"),
                              (node.Node, "_send_frame", "frame send")):
         setattr(cls, name, _labelled(both, label, getattr(cls, name)))

@@ -19,6 +19,7 @@ import math
 import select
 import struct
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +92,12 @@ _TLOG_STAMP = struct.Struct(">Q").pack  # a .tlog record's prefix: wall time, us
 _NO_LABEL = contextlib.nullcontext()
 
 
+_REPORT_DONE = object()  # what next() gives for a finished report
+# NAMED_VALUE_FLOATs of the second's report sent in one loop round (about 30 us each with
+# pymavlink): a few per round keep every round well inside a 400 Hz sample period.
+STATS_VALUES_PER_ROUND = 6
+
+
 def _unlabelled(_label: str) -> contextlib.nullcontext[None]:
     return _NO_LABEL
 
@@ -155,6 +162,7 @@ class Node:
         self._next_hb = 0.0
         self._next_stats = 0.0
         self._next_stats_log = 0.0
+        self._report: Iterator[None] | None = None  # the second's report, a step a round
         self._next_watchdog = 0.0
         self._stats_wall = time.monotonic()
         self._start_wall = time.monotonic()
@@ -639,9 +647,13 @@ class Node:
                                           self.ap.connected))
         if now >= self._next_stats:
             self._next_stats = now + 1.0
-            self._report_stats(now)
+            while self._report is not None:  # the last one unfinished (1 s of no rounds)
+                self._report_step()
+            self._report = self._report_stats(now)
             if self.signer is not None:
                 self.signer.flush()
+        if self._report is not None:
+            self._report_step()
         period = self.notifier.watchdog_period_s
         if period is not None and now >= self._next_watchdog:
             self._next_watchdog = now + period
@@ -671,7 +683,17 @@ class Node:
             self._text(MAV_SEVERITY_WARNING, f"attitude stale {age_ms:.0f} ms: no frames, "
                                              "autopilot will HOLD")
 
-    def _report_stats(self, now: float) -> None:
+    def _report_step(self) -> None:
+        """One step of the second's report (`_report_stats`)."""
+        assert self._report is not None
+        if next(self._report, _REPORT_DONE) is _REPORT_DONE:
+            self._report = None
+
+    def _report_stats(self, now: float) -> Iterator[None]:
+        """The second's report, one step per loop round (`_periodic` advances it): its
+        figures are taken at once, at `now`, and go out over the next rounds, a few
+        messages a round. In one piece it took 1.5 ms of CPU and 2.5-2.9 ms of wall time
+        at 400 Hz, the longest span of the loop: a sample arriving meanwhile waited."""
         s = self.stats
         period = s.period(now - self._stats_wall)
         self._stats_wall = now
@@ -684,31 +706,45 @@ class Node:
         if adaptation is not None:
             values += adaptation.named_values()
         values += progress(self.machine.job, self.tel.t)
-        if self.sysid is not None:
-            for c in self.links:
-                for name, value in values:
-                    c.mav.named_value_float_send(boot, name.encode(), value)
         state = self.machine.state.value
-        self.logs.stats_row(f"{time.time():.3f},{self.tel.t:.3f},{state},{s.samples},{rate:.1f},"
-                            f"{s.missed},{s.frames},{age_mean:.3f},{s.age_max:.3f},"
-                            f"{cmp_mean:.1f},{s.compute_max:.1f},{s.bad},{s.garbage}")
+        row = (f"{time.time():.3f},{self.tel.t:.3f},{state},{s.samples},{rate:.1f},"
+               f"{s.missed},{s.frames},{age_mean:.3f},{s.age_max:.3f},"
+               f"{cmp_mean:.1f},{s.compute_max:.1f},{s.bad},{s.garbage}")
+        lines: list[str] = []
         if now >= self._next_stats_log and (s.samples or self.machine.streaming):
             self._next_stats_log = now + self.settings.logs.stats_log_period_s
-            log.info("loop: %s %.0f samples/s, missed %d, age %.2f/%.2f ms, compute %.0f/%.0f "
-                     "us (mean/max), frames %d, glitches %d, loop delay %s", state, rate,
-                     s.missed_total, age_mean, s.age_max, cmp_mean, s.compute_max,
-                     s.frames_total, s.glitches,
-                     "unknown" if delay is None else f"{1000 * delay:.1f} ms")
+            lines.append(
+                f"loop: {state} {rate:.0f} samples/s, missed {s.missed_total}, age "
+                f"{age_mean:.2f}/{s.age_max:.2f} ms, compute {cmp_mean:.0f}/"
+                f"{s.compute_max:.0f} us (mean/max), frames {s.frames_total}, glitches "
+                f"{s.glitches}, loop delay "
+                f"{'unknown' if delay is None else f'{1000 * delay:.1f} ms'}")
             if adaptation is not None:
-                log.info("estimate: %s", adaptation.describe())
+                lines.append(f"estimate: {adaptation.describe()}")
         if inputs.dropped_total != self._dropped_logged:
             self._dropped_logged = inputs.dropped_total
-            log.info("dropped input: %s", "; ".join(
+            lines.append("dropped input: " + "; ".join(
                 f"{name} link {c.inputs.describe()}" for name, c in self._named_links()))
-        self.notifier.status(f"{state} {rate:.0f} Hz frames {s.frames_total}")
-        if self.machine.streaming:
-            self._write_state_file(self.loop.resume_state())
-        s.reset_period()
+        status = f"{state} {rate:.0f} Hz frames {s.frames_total}"
+        resume = self.loop.resume_state() if self.machine.streaming else None
+        s.reset_period()  # the samples of the rounds to come count in the next period
+        yield
+        if self.sysid is not None:
+            for c in self.links:
+                send = c.mav.named_value_float_send
+                for i, (name, value) in enumerate(values, 1):
+                    send(boot, name.encode(), value)
+                    if i % STATS_VALUES_PER_ROUND == 0:
+                        yield
+                yield
+        self.logs.stats_row(row)
+        for line in lines:
+            log.info("%s", line)
+        self.notifier.status(status)
+        yield
+        if resume is not None:
+            self._write_state_file(resume)
+            yield
         self.logs.flush()
 
     # --- resume state -----------------------------------------------------------------------

@@ -42,7 +42,8 @@ def test_the_companion_counts_every_datagram_by_reason(tmp_path: Path) -> None:
         names = {f"LNK_D{REASONS[r]}" for r in bad}
         seen: dict[str, float] = {}
         end = time.monotonic() + 5
-        while time.monotonic() < end and not names <= set(seen):
+        # a report whose figures were taken before the counts moved may still be going out
+        while time.monotonic() < end and not all(seen.get(n, 0) >= 1 for n in names):
             m = gcs.conn.recv_match(type="NAMED_VALUE_FLOAT", blocking=True, timeout=0.2)
             if m is not None:
                 seen[m.name] = m.value
