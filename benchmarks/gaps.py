@@ -19,10 +19,62 @@ import collections
 import json
 import os
 import tempfile
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
 import e2e
+import probe
+
+STEAL_POLL_S = 0.05  # how often the host's steal time is read
+JIFFY_MS = 1000.0 / os.sysconf("SC_CLK_TCK")
+
+
+def steal_jiffies() -> int:
+    """The machine's steal time so far (all CPUs, /proc/stat): time a virtual machine's
+    CPUs were ready to run while the hypervisor ran something else."""
+    with open("/proc/stat", encoding="ascii") as fh:
+        fields = fh.readline().split()
+    return int(fields[8]) if len(fields) > 8 else 0
+
+
+class StealSampler:
+    """Reads the host's steal time every STEAL_POLL_S in a thread: (time, ms stolen since
+    the read before) for every read where some was."""
+
+    def __init__(self) -> None:
+        self.steals: list[tuple[float, float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True, name="steal")
+
+    def __enter__(self) -> StealSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._stop.set()
+        self._thread.join(1.0)
+
+    def _run(self) -> None:
+        last = steal_jiffies()
+        while not self._stop.wait(STEAL_POLL_S):
+            now, t = steal_jiffies(), time.perf_counter()
+            if now > last:
+                self.steals.append((t, (now - last) * JIFFY_MS))
+            last = now
+
+
+def steal_during_gaps(long_gaps: list[list[float]], steals: list[tuple[float, float]],
+                      slack_s: float = STEAL_POLL_S) -> list[dict[str, float]]:
+    """Each long frame gap (end, ms) with the steal read within it (widened by one poll on
+    each side: a read notes what was stolen since the read before)."""
+    out = []
+    for end, gap_ms in long_gaps:
+        start = end - gap_ms / 1e3
+        stolen = sum(ms for t, ms in steals if start - slack_s <= t <= end + slack_s)
+        out.append({"end_s": end, "gap_ms": gap_ms, "steal_ms": stolen})
+    return out
 
 
 def stall_summary(path: Path) -> dict[str, Any]:
@@ -53,12 +105,15 @@ def main() -> None:
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bimppi-stalls-") as tmp:
         stall_log = Path(tmp) / "stalls.jsonl" if args.stalls else None
-        r = e2e.companion(args.rate, args.minutes * 60.0, stall_log=stall_log,
-                          threshold_ms=args.stalls or 5.0, fifo=args.fifo, out=args.out)
+        with StealSampler() as steal:
+            r = e2e.companion(args.rate, args.minutes * 60.0, stall_log=stall_log,
+                              threshold_ms=args.stalls or 5.0, fifo=args.fifo, out=args.out)
         if stall_log is not None:
             r["stalls"] = stall_summary(stall_log)
     r["load_average"] = {"start": load0, "end": os.getloadavg()}
     r["fifo"] = args.fifo
+    r["host_steal_ms"] = sum(ms for _t, ms in steal.steals)
+    r["long_gaps_steal"] = steal_during_gaps(r.get("long_gaps", []), steal.steals)
     print(f"companion at {args.rate:g} Hz for {args.minutes:g} min"
           + ("" if args.fifo is None else f", SCHED_FIFO {args.fifo} (SITL {args.fifo + 1})")
           + " "
@@ -74,6 +129,12 @@ def main() -> None:
         print(f"longest gap {r['longest_gap_ms']:.1f} ms, autopilot HOLDs {r['holds']}, "
               f"peak RSS growth {r.get('rss_growth_kib', '?')} KiB")
         print(f"autopilot counters changed: {r['autopilot_counter_changes']}")
+        long = r["long_gaps_steal"]
+        print(f"host steal time over the run (all CPUs, set-up included): "
+              f"{r['host_steal_ms']:.0f} ms; frame gaps over {probe.LONG_GAP_MS:g} ms: "
+              f"{len(long)}, {sum(1 for g in long if g['steal_ms'] > 0)} of them with steal")
+        for g in sorted(long, key=lambda g: -g["gap_ms"])[:5]:
+            print(f"  gap {g['gap_ms']:.1f} ms: host steal {g['steal_ms']:.0f} ms within it")
         for who in ("autopilot", "companion"):
             for text in r[f"{who}_texts"]:
                 print(f"  {who}: {text}")

@@ -28,6 +28,10 @@ GAP_BINS_MS = (2.5, 5.0, 10.0, 20.0, 50.0, 100.0)  # upper edges; the last bin i
 # An attitude this soon after the one before was sent in one burst with it (a period at
 # 400 Hz is 2.5 ms): the sender's doing, whatever the answerer then does with the pair.
 BUNCHED_MS = 0.5
+# Frame gaps longer than this are kept with their times (perf_counter: CLOCK_MONOTONIC on
+# Linux, one clock for every process), at most MAX_LONG_GAPS of them.
+LONG_GAP_MS = 10.0
+MAX_LONG_GAPS = 1000
 
 
 def message_ids(datagram: bytes) -> list[int]:
@@ -83,6 +87,8 @@ class Recorder:
     attitudes: int = 0
     unanswered: int = 0  # an attitude followed by another before any frame
     extra_frames: int = 0  # frames with no attitude pending (a second answer, or unsolicited)
+    # (end, ms) of every frame gap over LONG_GAP_MS: when they were, to set beside the host
+    long_gaps: list[tuple[float, float]] = field(default_factory=list)
     _pending: float | None = None
     _last_frame: float | None = None
     _last_attitude: float | None = None
@@ -98,7 +104,10 @@ class Recorder:
 
     def on_frame(self, t: float) -> None:
         if self._last_frame is not None:
-            self.gaps_ms.append(1e3 * (t - self._last_frame))
+            gap_ms = 1e3 * (t - self._last_frame)
+            self.gaps_ms.append(gap_ms)
+            if gap_ms > LONG_GAP_MS and len(self.long_gaps) < MAX_LONG_GAPS:
+                self.long_gaps.append((t, gap_ms))
         self._last_frame = t
         if self._pending is None:
             self.extra_frames += 1
@@ -126,6 +135,7 @@ class Recorder:
             else float("nan"),
             "attitude_gap_histogram": gap_histogram(self.attitude_gaps_ms),
             "attitudes_bunched": sum(1 for g in self.attitude_gaps_ms if g < BUNCHED_MS),
+            "long_gaps": [list(g) for g in self.long_gaps],
         }
 
 

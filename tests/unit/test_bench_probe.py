@@ -138,3 +138,24 @@ def test_bench_sample_answers_every_sample_and_its_echo_sets_the_delay() -> None
     assert row["delay_estimate_ms"] == pytest.approx(10.0, abs=1e-6)
     assert len(row["mean_us"]) == len(row["p50_us"]) == 2
     assert all(v > 0 for v in row["mean_us"] + row["p50_us"])
+
+
+def test_long_frame_gaps_are_kept_with_their_times() -> None:
+    probe = bench("probe")
+    rec = probe.Recorder()
+    for t in (1.0, 1.0025, 1.0300, 1.0325, 1.0500):  # gaps 2.5, 27.5, 2.5, 17.5 ms
+        rec.on_attitude(t - 0.0002)
+        rec.on_frame(t)
+    gaps = rec.summary()["long_gaps"]
+    assert [g[0] for g in gaps] == pytest.approx([1.0300, 1.0500])
+    assert [g[1] for g in gaps] == pytest.approx([27.5, 17.5])
+    assert all(g[1] > probe.LONG_GAP_MS for g in gaps)
+
+
+def test_steal_is_set_beside_the_gaps_it_fell_in() -> None:
+    gaps = bench("gaps")
+    steals = [(10.00, 20.0), (10.50, 10.0), (30.0, 40.0)]
+    found = gaps.steal_during_gaps([[10.02, 24.0], [20.0, 15.0]], steals, slack_s=0.05)
+    assert [g["steal_ms"] for g in found] == [20.0, 0.0]  # 10.50 is outside the first
+    assert found[0]["gap_ms"] == 24.0 and found[1]["end_s"] == 20.0
+    assert gaps.steal_jiffies() >= 0
