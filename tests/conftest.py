@@ -9,14 +9,17 @@ Hypothesis:
   count of its own, to look for new counterexamples; whatever it finds becomes an
   @example or a fix.
 
-CPUs: the suite runs on one worker per CPU (pytest-xdist, `-n auto` in pyproject.toml;
-`-n 0` runs it in one process). A test module stays on one worker, so its module-scoped
-fixtures (a flight, a virtual environment) are built once, and the modules go out in
-collection order (`--no-loadscope-reorder`: the end-to-end flights first, where xdist would
-put the modules with the most tests first and leave the long flights to run alone at the
-end). Every test that may talk to a real autopilot shares one group: there is one such
-autopilot (BIMPPI_AUTOPILOT_URL) or one fixed ArduPilot instance number, and two tests must
-not fly it at once.
+CPUs: the suite runs on one worker more than the CPUs (pytest-xdist, `-n auto` in
+pyproject.toml and `pytest_xdist_auto_num_workers` below; `-n 0` runs it in one process).
+A quarter of a worker's time is spent waiting on the wall clock (heartbeats, timeouts, the
+real-time tests), and the extra worker computes meanwhile; the tests hold under that load
+by design (lock-step flights, real-time margins). A test module stays on one worker, so
+its module-scoped fixtures (a flight, a virtual environment) are built once, and the
+modules go out in collection order (`--no-loadscope-reorder`: the end-to-end flights
+first, where xdist would put the modules with the most tests first and leave the long
+flights to run alone at the end). Every test that may talk to a real autopilot shares one
+group: there is one such autopilot (BIMPPI_AUTOPILOT_URL) or one fixed ArduPilot instance
+number, and two tests must not fly it at once.
 """
 
 import os
@@ -32,6 +35,10 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "project"))
 
 
 AUTOPILOT_GROUP = "one-real-autopilot"
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    return (os.cpu_count() or 1) + 1
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
