@@ -17,7 +17,7 @@ follows a full last chunk). `bimppi gcs` and the MAVProxy module reassemble them
 from __future__ import annotations
 
 import re
-from collections import OrderedDict
+from collections import OrderedDict, deque
 
 STATUSTEXT_LEN = 50
 MAX_TEXT_BYTES = 50 * 20  # longer texts are cut here (20 chunks)
@@ -110,3 +110,49 @@ def chunks(text: str, text_id: int) -> list[tuple[bytes, int, int]]:
 def next_text_id(previous: int) -> int:
     """Text ids 1..65535, then around again (0 means "not chunked")."""
     return previous % 65535 + 1
+
+
+BACKLOG_TEXTS = 20  # texts kept for a link nobody listens on yet
+BACKLOG_AGE_S = 60.0  # older than this when someone listens: no longer news
+
+
+class Backlog:
+    """The texts said while a link reached nobody (a udpin GCS link before its ground
+    station's first message, a tcpin link before a client), to say once somebody listens.
+
+    Why: a companion restarted mid-job says "resumed in INSPECT" within a second of
+    starting, before a ground station beaconing at 1 Hz has been heard, and that text
+    was lost. Kept: the last BACKLOG_TEXTS; given back: those at most BACKLOG_AGE_S old,
+    with how many were left out.
+
+    >>> b = Backlog()
+    >>> b.keep(6, "resumed in INSPECT", now=10.0)
+    >>> b.keep(4, "attitude stale", now=75.0)
+    >>> b.take(now=80.0)
+    ([(4, 'attitude stale')], 1)
+    >>> b.take(now=80.0)
+    ([], 0)
+    """
+
+    def __init__(self, size: int = BACKLOG_TEXTS, max_age_s: float = BACKLOG_AGE_S) -> None:
+        self._texts: deque[tuple[float, int, str]] = deque(maxlen=size)
+        self._max_age_s = max_age_s
+        self._dropped = 0
+
+    def __len__(self) -> int:
+        return len(self._texts)
+
+    def keep(self, severity: int, text: str, now: float) -> None:
+        if len(self._texts) == self._texts.maxlen:
+            self._dropped += 1
+        self._texts.append((now, severity, text))
+
+    def take(self, now: float) -> tuple[list[tuple[int, str]], int]:
+        """(severity, text) oldest first, and how many were left out (too many, too old);
+        the backlog is empty afterwards."""
+        fresh = [(sev, text) for at, sev, text in self._texts
+                 if now - at <= self._max_age_s]
+        left_out = self._dropped + len(self._texts) - len(fresh)
+        self._texts.clear()
+        self._dropped = 0
+        return fresh, left_out
