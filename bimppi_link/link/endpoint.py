@@ -207,6 +207,12 @@ class Endpoint:
     def connected(self) -> bool:
         return self._transport.connected
 
+    @property
+    def reaches_a_peer(self) -> bool:
+        """Whether a send now reaches anybody: not on a udpin link before its first valid
+        input, nor on a stream link that is down or has no client yet."""
+        return self._transport.connected and bool(getattr(self._transport, "peers", True))
+
     # --- receiving ------------------------------------------------------------------------
     def recv_datagram(self, readable: bool = False) -> list[Any] | None:
         """Every message of the next datagram (or of the bytes a stream has waiting); None

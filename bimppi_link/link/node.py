@@ -64,6 +64,7 @@ from ..protocol import (
     MAV_RESULT_UNSUPPORTED,
     MAV_SEVERITY_ERROR,
     MAV_SEVERITY_INFO,
+    MAV_SEVERITY_NOTICE,
     MAV_SEVERITY_WARNING,
     MAV_TYPE_GCS,
     MAV_TYPE_ONBOARD_CONTROLLER,
@@ -176,6 +177,9 @@ class Node:
                                      self._start_wall)
         self._text_id = 0
         self._texts = texts.TextLimiter()
+        # texts said while a link reached nobody, said again when it does (texts.Backlog)
+        self._unheard = {link: texts.Backlog() for link in self.links}
+        self._backlogged = False
         self._dropped_logged = 0
         self._fds = self._select_fds()
 
@@ -604,10 +608,29 @@ class Node:
             return  # counted in self._texts.suppressed (CompanionValue.TEXTS_SUPPRESSED)
         level = logging.WARNING if severity <= MAV_SEVERITY_WARNING else logging.INFO
         log.log(level, "%s", sent)
+        for c in [conn] if conn is not None else self.links:
+            if c.reaches_a_peer:
+                self._say(c, severity, sent)
+            else:
+                self._unheard[c].keep(severity, sent, time.monotonic())
+                self._backlogged = True
+
+    def _say(self, link: Any, severity: int, text: str) -> None:
         self._text_id = texts.next_text_id(self._text_id)
-        for chunk, text_id, seq in texts.chunks(sent, self._text_id):
-            for c in [conn] if conn is not None else self.links:
-                c.mav.statustext_send(severity, chunk, text_id, seq)
+        for chunk, text_id, seq in texts.chunks(text, self._text_id):
+            link.mav.statustext_send(severity, chunk, text_id, seq)
+
+    def _say_backlog(self, now: float) -> None:
+        """What a link missed while it reached nobody, once it reaches somebody."""
+        for link, backlog in self._unheard.items():
+            if backlog and link.reaches_a_peer:
+                missed, left_out = backlog.take(now)
+                if left_out:
+                    self._say(link, MAV_SEVERITY_NOTICE,
+                              f"{left_out} earlier texts not kept while nobody listened")
+                for severity, text in missed:
+                    self._say(link, severity, text)
+        self._backlogged = any(self._unheard.values())
 
     def _named_links(self) -> list[tuple[str, Any]]:
         return [("autopilot", self.ap)] + ([("GCS", self.gcs)] if self.gcs is not None else [])
@@ -637,6 +660,8 @@ class Node:
                 self._send_heartbeat()
             self._check_link(now)
         self._check_stale(now)
+        if self._backlogged:
+            self._say_backlog(now)
         self.jobs.poll(now)
         for command in self.payload.due(now):
             self._send_payload(command)
