@@ -11,6 +11,7 @@ a test may wait.
 from __future__ import annotations
 
 import os
+import socket
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
+from bimppi_link.link.endpoint import UDP_RCVBUF
 from bimppi_link.protocol import (
     ACTUATOR_GROUP,
     ARMING_DELAY_S,
@@ -65,6 +67,13 @@ class Autopilot:
         self.conn = mavutil.mavlink_connection(url, source_system=DEFAULT_SYSID,
                                                source_component=COMPANION_COMPID,
                                                autoreconnect=True)
+        # Receive room as the companion has: at speedup 4 the telemetry comes at about 640
+        # datagrams a second, and the kernel's default 208 KiB can overflow while this
+        # process waits for a CPU under the suite; a lost COMMAND_ACK timed a SET_MODE test
+        # out once in ten runs.
+        sock = getattr(self.conn, "port", None)
+        if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
         self.sysid = DEFAULT_SYSID
         self.ap_ms = 0.0  # the autopilot's clock, from the last ATTITUDE / SERVO_OUTPUT_RAW
         self.last_heartbeat: Any = None
