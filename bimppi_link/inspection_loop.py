@@ -334,9 +334,12 @@ class InspectionLoop:
         machine = self.machine
         before = machine.state
         machine.autopilot(tel)
+        # Found in INSPECT with a saved state: the next sample resumes from it (the machine
+        # holds by itself when nothing is saved). Once: a later HEARTBEAT while it waits
+        # for the echo must not start it again without the state the first one took.
         if before in (State.N, State.R) and mode == CopterMode.INSPECT and armed \
-                and not machine.streaming:
-            self._adopt_pending = True  # found in INSPECT: resume at the next sample
+                and not machine.streaming and self._saved is not None:
+            self._adopt_pending = True
         return self._collect([])
 
     def rc_channels(self, throttle_us: int) -> None:

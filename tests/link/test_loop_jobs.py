@@ -209,6 +209,27 @@ def test_a_restarted_companion_goes_on_at_the_next_undone_stop() -> None:
     assert machine.job.state is JobState.DONE
 
 
+def test_a_heartbeat_while_waiting_for_the_echo_keeps_the_saved_job() -> None:
+    """Finding (the e2e job test, once in ten loaded runs): the restarted companion waited
+    for the autopilot's echo past its next 1 Hz HEARTBEAT, which started the adoption
+    again without the saved state (taken by the first), and it resumed holding."""
+    saved = SavedJob(example(), (0, 1), JobState.RUNNING)
+    at = math.radians(45.0)  # between stops 2 (40) and 3 (60), no sector near
+    loop = InspectionLoop.build(TUNED, SETTINGS)
+    loop.sysid = 7
+    loop.resume_from(ResumeState(7, 40_000, at, True, None, saved))
+    g = Flier(loop, roll=at, boot_ms=50_000)
+    loop.rc_channels(1900)
+    for _ in range(3):  # three HEARTBEATs a second apart, no echo yet
+        g.heartbeat(int(CopterMode.INSPECT))
+        g.fly(1.0)
+    assert any("waiting for its echo" in t for t in g.texts())
+    g.hold_echo()
+    g.fly(0.5)
+    assert loop.machine.state is State.JOB, g.texts()
+    assert any("resumed in INSPECT: job from" in t for t in g.texts()), g.texts()
+
+
 def test_a_restart_inside_a_keep_out_sector_pauses_the_job_and_holds() -> None:
     saved = SavedJob(example(), (0, 1), JobState.RUNNING)
     inside = math.radians(100.0)  # in the right support's 88..118
