@@ -21,6 +21,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from bimppi_link import config
+from bimppi_link.adaptation import Adaptation
 from bimppi_link.control import make_controller
 from bimppi_link.pipeline import InspectionPipeline
 from bimppi_link.protocol import Regime
@@ -94,6 +95,30 @@ def measure(n: int) -> dict[str, tuple[float, float]]:
     rows["servo-SDRE + mixer + PWM (pipeline)"] = summary(per_call_ns(
         lambda i: servo_pipe.step(phis[i], 0.1, phis[i] - 0.01, 0.1, 0.005, push), n,
         overhead))
+    rows.update(adaptation_rows(n, overhead))
+    return rows
+
+
+def adaptation_rows(n: int, overhead: float) -> dict[str, tuple[float, float]]:
+    """The adaptive configuration's per-sample extra: the estimator's update and estimate,
+    and all of it (Adaptation.update: both, the breakaway, the controller re-scheduled),
+    on a steady turn whose samples the estimator uses."""
+    cfg = config.load("adaptive")
+    adaptation = Adaptation(cfg)
+    pipe = InspectionPipeline(cfg, adaptation.controller)
+    estimator = adaptation.estimator
+    push, rate = pipe.contact_push, math.radians(6.0)
+    phis = [rate * 0.005 * i for i in range(n)]
+    torques = [-1.2 * math.sin(phi) + 0.01 for phi in phis]
+    for i in range(n):  # warm: past the filters' settling and the trust thresholds
+        estimator.update(phis[i], rate, torques[i], push, 0.005)
+    rows = {"estimator update (RLS)": summary(per_call_ns(
+        lambda i: estimator.update(phis[i], rate, torques[i], push, 0.005), n, overhead))}
+    rows["estimator estimate (trust, excitation)"] = summary(per_call_ns(
+        lambda i: estimator.estimate(), n, overhead))
+    out = pipe.step(0.1, rate, 0.1, rate, 0.005, push)
+    rows["adaptation per sample (all of it)"] = summary(per_call_ns(
+        lambda i: adaptation.update(phis[i], rate, out, 0.005), n, overhead))
     return rows
 
 
