@@ -53,12 +53,14 @@ Pure: no I/O, no clock; one instance per loop; `update` costs a 5x5 rank-one upd
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 PARAMETERS = ("J", "Gs", "Gc", "b", "k")
+N_PARAMETERS = len(PARAMETERS)
 # The regressors that alias over a short arc: Gs sin, Gc cos and k (P + W cos) (indices).
 ALIASING = np.array([1, 2, 4])
 
@@ -182,7 +184,10 @@ class RlsEstimator:
     """RLS with forgetting on the filtered pipe-rotation regression (module docstring).
 
     `nominal` gives the prior and the fallback; parameters are normalised by their nominal
-    scale internally so that one covariance bound fits all of them.
+    scale internally so that one covariance bound fits all of them. The per-sample work
+    (`update`, `estimate`) is written out in floats: numpy's per-call cost on 5 x 5
+    matrices was most of it (bench_control.py; docs/performance.md, "The adaptive
+    configuration's estimator"). `theta`, `p` and `gram` are numpy copies for readers.
     """
 
     def __init__(self, nominal: PlantParameters, weight_n: float,
@@ -192,30 +197,46 @@ class RlsEstimator:
         self.settings = settings or EstimatorSettings()
         self.nominal = nominal
         self.weight_n = weight_n
-        th0 = nominal.as_theta()
+        th0 = [float(v) for v in nominal.as_theta()]
+        self._nominal_theta = tuple(th0)
         g0 = math.hypot(th0[1], th0[2])
         # Scale of each parameter: friction has no natural size, so use the gravity's.
-        self._scale = np.array([th0[0], g0, g0, max(abs(th0[3]), 0.05 * g0),
-                                max(abs(th0[4]), 0.005)])
-        self._theta0 = th0 / self._scale
+        self._scale = (th0[0], g0, g0, max(abs(th0[3]), 0.05 * g0), max(abs(th0[4]), 0.005))
+        self._theta0 = tuple(v / s for v, s in zip(th0, self._scale, strict=True))
         self.reset()
 
     def reset(self) -> None:
         s = self.settings
-        self.theta = self._theta0.copy()  # normalised
-        self.p = np.eye(5) * s.initial_relative_std ** 2 * np.maximum(
-            np.abs(self._theta0), 1.0) ** 2
+        self._th = list(self._theta0)  # normalised
+        self._p = [[0.0] * N_PARAMETERS for _ in range(N_PARAMETERS)]
+        for i, t0 in enumerate(self._theta0):
+            self._p[i][i] = s.initial_relative_std ** 2 * max(abs(t0), 1.0) ** 2
         if not s.estimate_inertia:
-            self.p[0, 0] = 0.0  # a zero row and column: RLS never moves J
+            self._p[0][0] = 0.0  # a zero row and column: RLS never moves J
         self.samples = 0
         self.rejected = 0
         self._residual_var = 1.0  # of the normalised regression, forgetting-weighted
         self._torque_lagged: float | None = None
-        self._filt: np.ndarray | None = None  # filtered [phi_dot, tau, sin, cos, phi_dot, sgn N]
+        self._filt: list[float] | None = None  # filtered [phi_dot, tau, sin, cos, phi_dot, sgn N]
         self._moving_s = 0.0  # s since the rate last was below min_rate
         # Forgetting-weighted Gram matrix of the ALIASING regressors (the data, no prior).
-        self.gram = np.zeros((len(ALIASING), len(ALIASING)))
+        self._gram = [[0.0] * len(ALIASING) for _ in ALIASING]
         self.friction_seed: float | None = None  # k measured at a breakaway (m)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The estimate, normalised by the nominal scale (a copy)."""
+        return np.array(self._th)
+
+    @property
+    def p(self) -> np.ndarray:
+        """The covariance of the normalised estimate, 5 x 5 (a copy)."""
+        return np.array(self._p)
+
+    @property
+    def gram(self) -> np.ndarray:
+        """The forgetting-weighted Gram matrix of the ALIASING regressors, 3 x 3 (a copy)."""
+        return np.array(self._gram)
 
     def seed_friction(self, arm_m: float) -> None:
         """A friction arm k (m) measured directly (breakaway.py): the estimate starts from it
@@ -224,14 +245,12 @@ class RlsEstimator:
             return
         arm = min(max(arm_m, 0.0), self.settings.max_friction_arm_m)
         self.friction_seed = arm
-        self.theta[4] = arm / self._scale[4]
+        self._th[4] = arm / self._scale[4]
 
     def state(self) -> EstimatorState:
         """What it has learned (restore() takes it back)."""
-        return EstimatorState(tuple(float(v) for v in self.theta),
-                              tuple(tuple(float(v) for v in row) for row in self.p),
-                              float(self._residual_var),
-                              tuple(tuple(float(v) for v in row) for row in self.gram),
+        return EstimatorState(tuple(self._th), tuple(tuple(row) for row in self._p),
+                              float(self._residual_var), tuple(tuple(row) for row in self._gram),
                               self.samples, self.friction_seed)
 
     def restore(self, state: EstimatorState) -> None:
@@ -239,15 +258,17 @@ class RlsEstimator:
         not one (state.check), and nothing changes then. The filters start again."""
         state.check()
         self.reset()
-        self.theta = np.array(state.theta, dtype=float)
-        self.p = np.array(state.covariance, dtype=float)
+        self._th = [float(v) for v in state.theta]
+        self._p = [[float(v) for v in row] for row in state.covariance]
         if not self.settings.estimate_inertia:
-            self.p[0, :] = self.p[:, 0] = 0.0
-        trace = float(np.trace(self.p))
+            for i in range(N_PARAMETERS):
+                self._p[0][i] = self._p[i][0] = 0.0
+        trace = sum(self._p[i][i] for i in range(N_PARAMETERS))
         if trace > self.settings.max_trace:
-            self.p *= self.settings.max_trace / trace
+            k = self.settings.max_trace / trace
+            self._p = [[v * k for v in row] for row in self._p]
         self._residual_var = state.residual_var
-        self.gram = np.array(state.gram, dtype=float)
+        self._gram = [[float(v) for v in row] for row in state.gram]
         self.samples = state.samples
         self.friction_seed = None if state.friction_seed is None \
             else min(state.friction_seed, self.settings.max_friction_arm_m)
@@ -285,50 +306,62 @@ class RlsEstimator:
                 * (torque - self._torque_lagged)
         sgn = math.tanh(phi_dot / 0.01)  # smooth sign: friction is undefined at rest
         normal = max(push + self.weight_n * math.cos(phi), 0.0)
-        raw = np.array([phi_dot, self._torque_lagged, -math.sin(phi), -math.cos(phi),
-                        phi_dot, sgn * normal])
-        if self._filt is None:
-            self._filt = raw.copy()
+        raw = (phi_dot, self._torque_lagged, -math.sin(phi), -math.cos(phi), phi_dot,
+               sgn * normal)
+        f = self._filt
+        if f is None:
+            self._filt = list(raw)
             return False
         alpha = dt / (s.filter_s + dt)
-        prev_rate = self._filt[0]
-        self._filt += alpha * (raw - self._filt)
-        acc = (self._filt[0] - prev_rate) / dt  # H applied to phi_dd
+        prev_rate = f[0]
+        for i in range(6):
+            f[i] += alpha * (raw[i] - f[i])
+        acc = (f[0] - prev_rate) / dt  # H applied to phi_dd
         self._moving_s = self._moving_s + dt if abs(phi_dot) >= s.min_rate_rad_s else 0.0
         if self._moving_s < s.settle_after_stick_s:
             return False  # no information the model can use (static friction)
-        y = float(self._filt[1])  # H applied to tau
-        x = np.array([acc, *self._filt[2:]]) * self._scale  # for the normalised parameters
-        return self._rls(x, y)
+        sc = self._scale  # regressors for the normalised parameters; H applied to tau:
+        return self._rls((acc * sc[0], f[2] * sc[1], f[3] * sc[2], f[4] * sc[3],
+                          f[5] * sc[4]), f[1])
 
     @property
     def excitation(self) -> float:
         """The least eigenvalue of the Gram matrix of the Gs, Gc, k regressors scaled to a
         unit diagonal: 0 (collinear, or a column never excited) to 1 (orthogonal)."""
-        return gram_excitation(self.gram)
+        return gram_excitation(self._gram)
 
-    def _rls(self, x: np.ndarray, y: float) -> bool:
+    def _rls(self, x: tuple[float, float, float, float, float], y: float) -> bool:
         s = self.settings
         lam = s.forgetting
-        px = self.p @ x
-        denom = lam + float(x @ px)
-        err = y - float(x @ self.theta)
+        p, th = self._p, self._th
+        x0, x1, x2, x3, x4 = x
+        px = [r[0] * x0 + r[1] * x1 + r[2] * x2 + r[3] * x3 + r[4] * x4 for r in p]
+        denom = lam + (x0 * px[0] + x1 * px[1] + x2 * px[2] + x3 * px[3] + x4 * px[4])
+        err = y - (x0 * th[0] + x1 * th[1] + x2 * th[2] + x3 * th[3] + x4 * th[4])
         if not (math.isfinite(denom) and math.isfinite(err)) or denom <= 0.0:
             self.rejected += 1
             return False
-        gain = px / denom
-        self.theta = self.theta + gain * err
-        xa = x[ALIASING]
-        self.gram = lam * self.gram + np.outer(xa, xa)  # the same memory as the estimate
-        p = (self.p - np.outer(gain, px)) / lam
-        p = 0.5 * (p + p.T)
-        trace = float(np.trace(p))
-        if not math.isfinite(trace) or trace > s.max_trace:
+        gain = [v / denom for v in px]
+        for i in range(N_PARAMETERS):
+            th[i] += gain[i] * err
+        xa = (x1, x2, x4)  # ALIASING: the same memory as the estimate
+        self._gram = [[lam * g + a * b for g, b in zip(row, xa, strict=True)]
+                      for row, a in zip(self._gram, xa, strict=True)]
+        # P' = (P - g px^T) / lam, kept exactly symmetric (rounding would drift it).
+        q = [[(pij - gi * pxj) / lam for pij, pxj in zip(row, px, strict=True)]
+             for row, gi in zip(p, gain, strict=True)]
+        new = [[0.5 * (q[i][j] + q[j][i]) for j in range(N_PARAMETERS)]
+               for i in range(N_PARAMETERS)]
+        trace = sum(new[i][i] for i in range(N_PARAMETERS))
+        if not math.isfinite(trace):
+            new = [[float(i == j) for j in range(N_PARAMETERS)] for i in range(N_PARAMETERS)]
+            if not s.estimate_inertia:
+                new[0][0] = 0.0  # J stays the configured one, whatever happened
+        elif trace > s.max_trace:
             # No excitation: forgetting inflates P; hold it at the bound, not beyond.
-            p *= s.max_trace / trace if math.isfinite(trace) else 0.0
-            if not math.isfinite(trace):
-                p = np.eye(5)
-        self.p = p
+            k = s.max_trace / trace
+            new = [[v * k for v in row] for row in new]
+        self._p = new
         self._residual_var = lam * self._residual_var + (1.0 - lam) * err * err / denom
         self._project()
         self.samples += 1
@@ -338,7 +371,7 @@ class RlsEstimator:
         """Keep the estimate physical: J and |G| within bounds, friction in [0, bound]."""
         s = self.settings
         lo, hi = s.relative_bounds
-        th = self.theta
+        th = self._th
         t0 = self._theta0
         th[0] = min(max(th[0], lo * t0[0]), hi * t0[0])
         g0 = math.hypot(t0[1], t0[2])
@@ -352,42 +385,74 @@ class RlsEstimator:
 
     def estimate(self) -> Estimate:
         s = self.settings
-        theta = self.theta * self._scale
-        std = np.sqrt(np.maximum(np.diag(self.p), 0.0) * self._residual_var) * self._scale
+        sc = self._scale
+        theta = tuple(t * k for t, k in zip(self._th, sc, strict=True))
+        rv = self._residual_var
+        std = tuple(math.sqrt(max(self._p[i][i], 0.0) * rv) * sc[i]
+                    for i in range(N_PARAMETERS))
         enough = self.samples >= s.min_samples
-        g_scale = self._scale[1]
-        scales = (self._scale[0], g_scale, g_scale, self._scale[3], self._scale[4])
-        trusted = tuple(bool(enough and math.isfinite(sd) and sd <= s.trust_relative_std * sc)
-                        for sd, sc in zip(std, scales, strict=True))
+        trusted = [enough and math.isfinite(sd) and sd <= s.trust_relative_std * k
+                   for sd, k in zip(std, sc, strict=True)]
         if not s.estimate_inertia:
-            trusted = (False, *trusted[1:])
+            trusted[0] = False
         excitation = self.excitation
         if excitation < s.min_gravity_excitation:
-            trusted = (trusted[0], False, False, *trusted[3:])
-        th0 = self.nominal.as_theta()
+            trusted[1] = trusted[2] = False
         # gs and gc only make sense together (magnitude and offset of one torque).
         both_g = trusted[1] and trusted[2]
         pick = (trusted[0], both_g, both_g, trusted[3], trusted[4])
+        th0 = self._nominal_theta
         if not trusted[4] and self.friction_seed is not None:
-            th0 = th0.copy()
-            th0[4] = self.friction_seed  # measured, better than the configured one
-        used = np.where(pick, theta, th0)
-        return Estimate(tuple(float(v) for v in theta),  # type: ignore[arg-type]
-                        tuple(float(v) for v in std),  # type: ignore[arg-type]
-                        trusted,  # type: ignore[arg-type]
+            th0 = (*th0[:4], self.friction_seed)  # measured, better than the configured one
+        used = [t if ok else t0 for t, t0, ok in zip(theta, th0, pick, strict=True)]
+        return Estimate(theta, std, tuple(trusted),  # type: ignore[arg-type]
                         PlantParameters.from_theta(used), self.samples, self.rejected,
                         excitation)
 
 
-def gram_excitation(gram: np.ndarray) -> float:
-    """The least eigenvalue of `gram` scaled to a unit diagonal, D^-1/2 G D^-1/2 (D its
-    diagonal): 1 for orthogonal regressors, 0 for collinear ones or an empty column. Scale
-    free: neither the regressors' units nor the number of samples change it."""
-    d = np.diag(gram)
-    if not np.all(np.isfinite(gram)) or np.any(d <= 0.0):
+def gram_excitation(gram: np.ndarray | Sequence[Sequence[float]]) -> float:
+    """The least eigenvalue of the 3 x 3 `gram` scaled to a unit diagonal, D^-1/2 G D^-1/2
+    (D its diagonal): 1 for orthogonal regressors, 0 for collinear ones or an empty column.
+    Scale free: neither the regressors' units nor the number of samples change it.
+
+    >>> gram_excitation([[1.0, 0.0, 0.0], [0.0, 4.0, 0.0], [0.0, 0.0, 9.0]])
+    1.0
+    >>> round(gram_excitation([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), 12)
+    0.0
+    """
+    (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = gram
+    isfinite = math.isfinite
+    if not (isfinite(g00) and isfinite(g01) and isfinite(g02) and isfinite(g10)
+            and isfinite(g11) and isfinite(g12) and isfinite(g20) and isfinite(g21)
+            and isfinite(g22)) or g00 <= 0.0 or g11 <= 0.0 or g22 <= 0.0:
         return 0.0
-    inv = 1.0 / np.sqrt(d)
-    corr = gram * np.outer(inv, inv)
-    if not np.all(np.isfinite(corr)):  # a column excited at the edge of float range
-        return 0.0
-    return float(min(max(np.linalg.eigvalsh(0.5 * (corr + corr.T))[0], 0.0), 1.0))
+    s0, s1, s2 = 1.0 / math.sqrt(g00), 1.0 / math.sqrt(g11), 1.0 / math.sqrt(g22)
+    c01, c02, c12 = 0.5 * (g01 + g10) * s0 * s1, 0.5 * (g02 + g20) * s0 * s2, \
+        0.5 * (g12 + g21) * s1 * s2
+    if not (isfinite(c01) and isfinite(c02) and isfinite(c12)):
+        return 0.0  # a column excited at the edge of float range
+    c00, c11, c22 = g00 * s0 * s0, g11 * s1 * s1, g22 * s2 * s2
+    least = _least_eigenvalue_3x3(c00, c11, c22, c01, c02, c12)
+    if not math.isfinite(least):  # beyond the closed form's range (huge off-diagonals)
+        least = float(np.linalg.eigvalsh(np.array([[c00, c01, c02], [c01, c11, c12],
+                                                   [c02, c12, c22]]))[0])
+    return min(max(least, 0.0), 1.0)
+
+
+def _least_eigenvalue_3x3(a00: float, a11: float, a22: float, a01: float, a02: float,
+                          a12: float) -> float:
+    """The least eigenvalue of the symmetric 3 x 3 matrix with these entries, in closed form
+    (the trigonometric solution of its characteristic cubic, O. K. Smith 1961): it agrees
+    with LAPACK's to about 1e-15 on a correlation matrix, at a tenth of numpy's cost on so
+    small a matrix."""
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    if p1 == 0.0:
+        return min(a00, a11, a22)  # diagonal
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) \
+        + a02 * (a01 * a12 - b11 * a02)
+    # det((A - q I) / p) / 2, clipped: rounding can put it a little outside [-1, 1].
+    r = min(max(det / (2.0 * p * p * p), -1.0), 1.0)
+    return q + 2.0 * p * math.cos(math.acos(r) / 3.0 + 2.0 * math.pi / 3.0)
