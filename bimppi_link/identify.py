@@ -55,6 +55,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import NamedTuple
 
 import numpy as np
@@ -62,7 +63,8 @@ import numpy as np
 PARAMETERS = ("J", "Gs", "Gc", "b", "k")
 N_PARAMETERS = len(PARAMETERS)
 # The regressors that alias over a short arc: Gs sin, Gc cos and k (P + W cos) (indices).
-ALIASING = np.array([1, 2, 4])
+ALIASING = (1, 2, 4)
+_aliasing_regressors = itemgetter(*ALIASING)  # of a regressor vector, in that order
 
 
 @dataclass(frozen=True)
@@ -203,6 +205,7 @@ class RlsEstimator:
         # Scale of each parameter: friction has no natural size, so use the gravity's.
         self._scale = (th0[0], g0, g0, max(abs(th0[3]), 0.05 * g0), max(abs(th0[4]), 0.005))
         self._theta0 = tuple(v / s for v, s in zip(th0, self._scale, strict=True))
+        self._g0 = math.hypot(self._theta0[1], self._theta0[2])  # |G| nominal, normalised
         self.reset()
 
     def reset(self) -> None:
@@ -344,7 +347,7 @@ class RlsEstimator:
         gain = [v / denom for v in px]
         for i in range(N_PARAMETERS):
             th[i] += gain[i] * err
-        xa = (x1, x2, x4)  # ALIASING: the same memory as the estimate
+        xa = _aliasing_regressors(x)  # the same memory as the estimate
         self._gram = [[lam * g + a * b for g, b in zip(row, xa, strict=True)]
                       for row, a in zip(self._gram, xa, strict=True)]
         # P' = (P - g px^T) / lam, kept exactly symmetric (rounding would drift it).
@@ -374,7 +377,7 @@ class RlsEstimator:
         th = self._th
         t0 = self._theta0
         th[0] = min(max(th[0], lo * t0[0]), hi * t0[0])
-        g0 = math.hypot(t0[1], t0[2])
+        g0 = self._g0
         g = math.hypot(th[1], th[2])
         if g < lo * g0 or g > hi * g0 or not math.isfinite(g):
             k = (min(max(g, lo * g0), hi * g0) / g) if g > 0.0 and math.isfinite(g) else 0.0

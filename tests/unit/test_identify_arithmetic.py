@@ -39,7 +39,7 @@ def numpy_step(theta: np.ndarray, p: np.ndarray, gram: np.ndarray, x: np.ndarray
     p = 0.5 * (p + p.T)
     if np.trace(p) > max_trace:
         p *= max_trace / np.trace(p)
-    xa = x[ALIASING]
+    xa = x[list(ALIASING)]
     return theta, p, lam * gram + np.outer(xa, xa)
 
 
