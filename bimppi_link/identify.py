@@ -423,6 +423,8 @@ def gram_excitation(gram: np.ndarray | Sequence[Sequence[float]]) -> float:
     >>> round(gram_excitation([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), 12)
     0.0
     """
+    if isinstance(gram, np.ndarray):
+        gram = gram.tolist()  # Python floats: their overflow is a silent inf, caught below
     (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = gram
     isfinite = math.isfinite
     if not (isfinite(g00) and isfinite(g01) and isfinite(g02) and isfinite(g10)
