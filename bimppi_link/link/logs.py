@@ -15,13 +15,13 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import queue
 import shutil
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import IO, Any, ClassVar
+
+from .disk_writer import DiskWriter
 
 SAMPLE_HEADER = ("t_s,phi_rad,phi_ref_rad,error_rad,phi_dot_rad_s,torque_demand_nm,torque_nm,"
                  "f1_n,f2_n,f3_n,f4_n,pwm1,pwm2,pwm3,pwm4,push_n,saturated,fault,"
@@ -47,31 +47,6 @@ def boot_after(boot: int, last_t: float | None, t: float) -> int:
     restarted. The writer and the report's reader of older logs share this rule.
     """
     return boot + 1 if last_t is not None and t < last_t else boot
-
-_fsync_queue: queue.SimpleQueue[int] = queue.SimpleQueue()
-_fsync_thread: threading.Thread | None = None
-
-
-def _fsync_worker() -> None:
-    while True:
-        fd = _fsync_queue.get()
-        with contextlib.suppress(OSError):
-            os.fsync(fd)
-        with contextlib.suppress(OSError):
-            os.close(fd)
-
-
-def _fsync_later(fh: IO[Any]) -> None:
-    """fsync off the loop thread: it can block for tens of ms on a busy disk, longer than
-    the autopilot's stream timeout. (flush() already handed the data to the OS, so a crash of
-    this process loses nothing that was flushed; fsync guards against power loss.)"""
-    global _fsync_thread
-    if _fsync_thread is None:
-        _fsync_thread = threading.Thread(target=_fsync_worker, daemon=True, name="fsync")
-        _fsync_thread.start()
-    with contextlib.suppress(OSError, ValueError):
-        _fsync_queue.put(os.dup(fh.fileno()))
-
 
 def under_systemd() -> bool:
     return bool(os.environ.get("INVOCATION_ID") or os.environ.get("JOURNAL_STREAM")
@@ -123,36 +98,78 @@ def setup_stderr_logging(verbose: bool = False) -> None:
 
 class RotatingFile:
     """One kind of log file (`prefix-YYYYmmdd-HHMMSS-N.ext`) with size rotation, a count
-    limit and a free-space floor. Writes are buffered; `flush()` once a second."""
+    limit and a free-space floor.
+
+    Two sides. The loop's: `write()` keeps the data in memory and `flush()`, once a
+    second, hands what was kept to the `DiskWriter`. The writer's: it writes, flushes,
+    fsyncs, and rotates or suspends, so the loop never waits on the disk (disk_writer.py).
+    The first file is opened at once, on the caller's thread, before the loop runs."""
 
     def __init__(self, directory: Path, prefix: str, ext: str, header: str | None,
-                 max_bytes: int, keep: int, min_free_bytes: int, binary: bool = False) -> None:
+                 max_bytes: int, keep: int, min_free_bytes: int, binary: bool = False,
+                 writer: DiskWriter | None = None) -> None:
         self.dir = directory
         self.prefix, self.ext, self.header = prefix, ext, header
         self.max_bytes, self.keep, self.min_free = max_bytes, keep, min_free_bytes
         self.binary = binary
-        self.file: IO[Any] | None = None
+        self.writer = writer if writer is not None else DiskWriter.inline()
+        self.file: IO[Any] | None = None  # the writer's (the loop only reads whether open)
         self.path: Path | None = None
         self.suspended = False  # out of disk: not writing until space returns
         self._serial = 0
+        self._kept: list[Any] = []  # the loop's: written since the last flush()
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.open_new()
+        self._open_new()
+
+    # --- the loop's side --------------------------------------------------------------------
+    def write(self, data: Any) -> None:
+        if not self.suspended:  # (not `file`: the writer closes it a moment to rotate)
+            self._kept.append(data)
+
+    def flush(self) -> None:
+        """Once a second: hand what was written to the writer (and, while suspended, let
+        it look for free space again). Refused by a full writer, the second is lost."""
+        kept, self._kept = self._kept, []
+        self.writer.submit(lambda: self._write_out(kept), f"{self.prefix} log")
+
+    def close(self) -> None:
+        """The last data and the file's close, handed to the writer."""
+        kept, self._kept = self._kept, []
+        self.writer.submit(lambda: self._write_out(kept, last=True), f"{self.prefix} log")
+
+    # --- the writer's side ------------------------------------------------------------------
+    def _write_out(self, kept: list[Any], last: bool = False) -> None:
+        if self.file is None:
+            if not last and self.suspended and self._ensure_space():
+                self._open_new()
+            return
+        if kept:
+            self.file.write((b"" if self.binary else "").join(kept))
+        self.file.flush()  # a crash of this process now loses nothing written
+        with contextlib.suppress(OSError):
+            os.fsync(self.file.fileno())  # a power loss neither
+        if last:
+            self._close_file()
+        elif self.file.tell() >= self.max_bytes or not self._ensure_space():
+            self._open_new()
 
     def _files(self) -> list[Path]:
         return sorted(self.dir.glob(f"{self.prefix}-*.{self.ext}"), key=lambda p: p.stat().st_mtime)
 
-    def open_new(self) -> None:
-        self.close()
+    def _open_new(self) -> None:
+        self._close_file()
         if not self._ensure_space():
             return
         self._serial += 1
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.path = self.dir / f"{self.prefix}-{stamp}-{os.getpid()}-{self._serial}.{self.ext}"
-        self.file = open(self.path, "wb" if self.binary else "w",  # noqa: SIM115
-                         buffering=1 << 16, **({} if self.binary else {"encoding": "utf-8",
-                                                                         "newline": "\n"}))
+        file = open(self.path, "wb" if self.binary else "w",  # noqa: SIM115
+                    buffering=1 << 16, **({} if self.binary else {"encoding": "utf-8",
+                                                                    "newline": "\n"}))
         if self.header is not None:
-            self.file.write(self.header + "\n")
+            file.write(self.header + "\n")
+            file.flush()  # a reader finds the header from the start
+        self.file = file
         self._prune()
 
     def _prune(self) -> None:
@@ -177,35 +194,20 @@ class RotatingFile:
         self.suspended = False
         return True
 
-    def write(self, data: Any) -> None:
-        if self.file is not None:
-            self.file.write(data)
-
-    def flush(self) -> None:
-        """Once a second: flush to the OS, fsync, rotate or suspend as needed."""
-        if self.file is None:
-            if self.suspended and self._ensure_space():
-                self.open_new()
-            return
-        self.file.flush()
-        _fsync_later(self.file)
-        if self.file.tell() >= self.max_bytes or not self._ensure_space():
-            self.open_new()
-
-    def close(self) -> None:
-        if self.file is not None:
+    def _close_file(self) -> None:
+        file, self.file = self.file, None
+        if file is not None:
             try:
-                self.file.flush()
-                self.file.close()
+                file.flush()
+                file.close()
             except OSError:
                 pass
-            self.file = None
 
 
 class Logs:
     """All the companion's files; every method is a no-op without a log directory."""
 
-    def __init__(self, settings: Any) -> None:
+    def __init__(self, settings: Any, writer: DiskWriter | None = None) -> None:
         self.enabled = settings.dir is not None
         self.samples: RotatingFile | None = None
         self.stats: RotatingFile | None = None
@@ -217,7 +219,7 @@ class Logs:
         d = Path(settings.dir)
         mb = 1 << 20
         common = {"max_bytes": int(settings.max_file_mb * mb), "keep": settings.keep_files,
-                  "min_free_bytes": int(settings.min_free_mb * mb)}
+                  "min_free_bytes": int(settings.min_free_mb * mb), "writer": writer}
         self.samples = RotatingFile(d, "samples", "csv", SAMPLE_HEADER, **common)
         self.stats = RotatingFile(d, "stats", "csv", STATS_HEADER, **common)
         if settings.tlog:
@@ -229,19 +231,17 @@ class Logs:
                state: str) -> None:
         boot = self._boot_of(t)
         f = self.samples
-        if f is None or f.file is None:
-            return
-        f.file.write(_ROW % (t, phi, ref, phi - ref, phi_dot, demand, torque, forces[0],
-                             forces[1], forces[2], forces[3], pwm[0], pwm[1], pwm[2], pwm[3],
-                             push, saturated, fault, age_ms, compute_us, state, boot))
+        if f is not None:
+            f.write(_ROW % (t, phi, ref, phi - ref, phi_dot, demand, torque, forces[0],
+                            forces[1], forces[2], forces[3], pwm[0], pwm[1], pwm[2], pwm[3],
+                            push, saturated, fault, age_ms, compute_us, state, boot))
 
     def idle_sample(self, t: float, phi: float, phi_dot: float, age_ms: float,
                     state: str) -> None:
         boot = self._boot_of(t)
         f = self.samples
-        if f is None or f.file is None:
-            return
-        f.file.write(_IDLE_ROW % (t, phi, phi_dot, age_ms, state, boot))
+        if f is not None:
+            f.write(_IDLE_ROW % (t, phi, phi_dot, age_ms, state, boot))
 
     def _boot_of(self, t: float) -> int:
         """Counted even while logging is suspended, so a boot number always means the same."""

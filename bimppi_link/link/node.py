@@ -77,6 +77,7 @@ from ..protocol import (
 )
 from . import mav, resume_file, signing
 from .command_gate import CommandGate, addressed_to_us, command_name
+from .disk_writer import DiskWriter
 from .hot_codec import FrameEncoder
 from .job_link import JobLink
 from .link_watch import LinkWatch
@@ -102,6 +103,9 @@ STATS_VALUES_PER_ROUND = 6
 def _unlabelled(_label: str) -> contextlib.nullcontext[None]:
     return _NO_LABEL
 
+# At shutdown, how long the disk writer may take to finish what it was handed: beyond
+# it the disk is taken as stuck (systemd's stop timeout must not be spent waiting on it).
+DISK_CLOSE_TIMEOUT_S = 3.0
 STOPS_CSV = "coverage.csv"  # a job's stop records, in the log directory (docs/jobs.md)
 MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
@@ -120,7 +124,9 @@ class Node:
         self._next_live = 0.0
         self.stats = LoopStats()
         self.notifier = Notifier()
-        self.logs = Logs(settings.logs)
+        # every file write after this point goes through the writer, off the loop thread
+        self.disk = DiskWriter()
+        self.logs = Logs(settings.logs, self.disk)
         self.state_file = settings.resolved_state_file()
         self.payload = PayloadTrigger(settings.payload)
         self.stops_csv = Path(settings.logs.dir) / STOPS_CSV if settings.logs.dir else None
@@ -223,6 +229,7 @@ class Node:
                 self.signer.flush(force=True)
             self._write_state_file(self.loop.resume_state())
             self.logs.close()
+            self.disk.close(DISK_CLOSE_TIMEOUT_S)
             log.info("companion stopped (%d frames sent)", self.stats.frames_total)
 
     def _select_fds(self) -> list[int] | None:
@@ -252,6 +259,7 @@ class Node:
         self._periodic(time.monotonic())
 
     def close(self) -> None:
+        self.disk.close(DISK_CLOSE_TIMEOUT_S)  # (run() did, unless it never ran)
         if self._stalls is not None:
             self._stalls.close()  # its GC hook
         for conn in self.links:
@@ -413,13 +421,18 @@ class Node:
         if path is None or runner is None:
             return
         tolerance = runner.job.job.dwell.tolerance_deg
-        fresh = event.done == 1 or not path.exists()
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with path.open("w" if fresh else "a", encoding="utf-8") as f:
-                f.write(stops_csv([event.record], tolerance, header=fresh))
-        except OSError as exc:
-            log.warning("cannot write %s: %s", path, exc)
+        first = event.done == 1
+
+        def append() -> None:  # on the disk writer
+            fresh = first or not path.exists()
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                with path.open("w" if fresh else "a", encoding="utf-8") as f:
+                    f.write(stops_csv([event.record], tolerance, header=fresh))
+            except OSError as exc:
+                log.warning("cannot write %s: %s", path, exc)
+
+        self.disk.submit(append, STOPS_CSV)
 
     # --- the per-sample path ----------------------------------------------------------------
     def _on_attitude(self, msg: Any) -> None:
@@ -774,4 +787,8 @@ class Node:
 
     # --- resume state -----------------------------------------------------------------------
     def _write_state_file(self, state: ResumeState) -> None:
-        resume_file.write(self.state_file, state)
+        """The state as of now, written by the disk writer (after any earlier one)."""
+        path = self.state_file
+        if path is not None:
+            wall = time.time()
+            self.disk.submit(lambda: resume_file.write(path, state, wall), "state file")

@@ -30,13 +30,14 @@ log = logging.getLogger("bimppi.link")
 MAX_AGE_S = 600.0
 
 
-def write(path: Path | None, state: ResumeState) -> None:
-    """Replace the file with `state` (and the wall time); a failure is logged, not raised."""
+def write(path: Path | None, state: ResumeState, wall: float | None = None) -> None:
+    """Replace the file with `state` and the wall time it was taken at (`wall`, now if
+    None); a failure is logged, not raised."""
     if path is None:
         return
     plan = state.plan
     data = {"sysid": state.sysid, "boot_ms": state.boot_ms, "phi": state.phi,
-            "wall": time.time(), "streaming": state.streaming,
+            "wall": time.time() if wall is None else wall, "streaming": state.streaming,
             "plan": None if plan is None else {
                 "kind": int(plan.kind), "rate": plan.rate, "direction": plan.direction,
                 "end": plan.end},

@@ -70,9 +70,16 @@ def _text(gcs: Gcs, start: str, timeout: float = 10.0) -> str:
     raise AssertionError(f"no STATUSTEXT starting {start!r}")
 
 
+def _saved_with_done(path: Path) -> dict[str, Any] | None:
+    """The state file once it records a done stop (the disk writer writes it soon after)."""
+    saved = json.loads(path.read_text()) if path.exists() else None
+    return saved if saved and saved.get("job") and saved["job"]["done"] else None
+
+
 def _rows(h: Harness) -> list[dict[str, Any]]:
+    """The stop records so far (written off the loop thread: none until the writer ran)."""
     path = Path(h.node.settings.logs.dir) / "coverage.csv"
-    return list(csv.DictReader(path.read_text().splitlines()))
+    return list(csv.DictReader(path.read_text().splitlines())) if path.exists() else []
 
 
 def test_the_camera_is_triggered_at_a_held_stop_and_its_image_recorded(tmp_path: Path) -> None:
@@ -87,7 +94,7 @@ def test_the_camera_is_triggered_at_a_held_stop_and_its_image_recorded(tmp_path:
         rows = wait_for(lambda: _rows(h))
         assert [(r["stop"], r["target_deg"], r["payload"], r["within_tolerance"])
                 for r in rows] == [("0", "0.00", "camera image 0", "yes")]
-        saved = json.loads((tmp_path / "state.json").read_text())
+        saved = wait_for(lambda: _saved_with_done(tmp_path / "state.json"))
         assert saved["job"]["done"] == [0] and saved["job"]["state"] == JobState.RUNNING
         seen: dict[str, float] = {}
         names = {CompanionValue.JOB_STATE, CompanionValue.JOB_DONE, CompanionValue.JOB_STOPS}
