@@ -72,9 +72,17 @@ def configuration_origin(settings_file: str | None, vehicle: str | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from .logs import setup_stderr_logging
+
+    stop_logging = setup_stderr_logging(args.verbose, off_thread=True)
+    try:
+        return _run(args)
+    finally:
+        stop_logging()  # what the logging thread still holds goes out
+
+
+def _run(args: argparse.Namespace) -> int:
     from .node import Node
 
-    setup_stderr_logging(args.verbose)
     companion = settings_from_args(args)
     cfg = vehicle_config.load(companion.vehicle_config)
     log = logging.getLogger("bimppi.link")

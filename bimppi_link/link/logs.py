@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import logging.handlers
 import os
+import queue
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any, ClassVar
 
@@ -82,7 +85,66 @@ class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
         pass  # always the present sys.stderr
 
 
-def setup_stderr_logging(verbose: bool = False) -> None:
+STDERR_BACKLOG = 1000  # log records waiting for a blocked stderr before more are dropped
+STDERR_CLOSE_TIMEOUT_S = 2.0  # at exit, how long a blocked stderr may hold the process
+
+
+class _HandOver(logging.handlers.QueueHandler):
+    """Hands each record to the stderr thread, or drops it (and counts it) when that many
+    are waiting already: a logging call on the loop thread never blocks."""
+
+    def __init__(self, records: queue.Queue[logging.LogRecord]) -> None:
+        super().__init__(records)
+        self.dropped = 0
+
+    def enqueue(self, record: logging.LogRecord) -> None:
+        try:
+            self.queue.put_nowait(record)
+        except queue.Full:
+            self.dropped += 1
+
+
+class _StderrThread(logging.handlers.QueueListener):
+    """Writes the handed-over records, and says how many were dropped before the next one
+    (or at exit); at exit it waits for a blocked stderr only so long."""
+
+    def __init__(self, records: queue.Queue[logging.LogRecord], hand_over: _HandOver,
+                 handler: logging.Handler) -> None:
+        super().__init__(records, handler)
+        self.hand_over = hand_over
+        self._said = 0  # of hand_over.dropped
+
+    def handle(self, record: logging.LogRecord) -> None:
+        self._say_dropped()
+        super().handle(record)
+
+    def _say_dropped(self) -> None:
+        dropped = self.hand_over.dropped
+        if dropped != self._said:
+            super().handle(logging.makeLogRecord({
+                "name": log.name, "levelno": logging.WARNING, "levelname": "WARNING",
+                "msg": f"{dropped - self._said} log lines dropped: stderr was blocked"}))
+            self._said = dropped
+
+    def enqueue_sentinel(self) -> None:
+        with contextlib.suppress(queue.Full):
+            self.queue.put(self._sentinel, timeout=STDERR_CLOSE_TIMEOUT_S)
+
+    def stop(self) -> None:
+        self.enqueue_sentinel()
+        if self._thread is not None:
+            self._thread.join(STDERR_CLOSE_TIMEOUT_S)
+            if not self._thread.is_alive():
+                self._say_dropped()
+            self._thread = None
+
+
+def setup_stderr_logging(verbose: bool = False, off_thread: bool = False
+                         ) -> Callable[[], None]:
+    """The `bimppi` loggers to stderr (journald's format under systemd). `off_thread`
+    (the companion daemon): a thread of its own writes them, as a journal that stops
+    reading must not stop the loop. Returns what flushes and ends that thread (a no-op
+    without one); call it before the process exits."""
     root = logging.getLogger("bimppi")
     root.handlers.clear()
     handler = _StderrHandler()
@@ -91,9 +153,17 @@ def setup_stderr_logging(verbose: bool = False) -> None:
     else:
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s",
                                                "%H:%M:%S"))
-    root.addHandler(handler)
     root.setLevel(logging.DEBUG if verbose else logging.INFO)
     root.propagate = False
+    if not off_thread:
+        root.addHandler(handler)
+        return lambda: None
+    records: queue.Queue[logging.LogRecord] = queue.Queue(STDERR_BACKLOG)
+    hand_over = _HandOver(records)
+    root.addHandler(hand_over)
+    writer = _StderrThread(records, hand_over, handler)
+    writer.start()
+    return writer.stop
 
 
 class RotatingFile:
