@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from bimppi_link.link import mav, settings
+from bimppi_link.link.disk_writer import DiskWriter
 from bimppi_link.link.logs import SAMPLE_HEADER, Logs, RotatingFile, read_samples
 from bimppi_link.link.watchdog import Notifier
 from bimppi_link.protocol import CONTRACT_MODES
@@ -101,6 +102,26 @@ def test_sample_log_rotates_and_keeps_header(tmp_path: Path) -> None:
         assert f.read_text().splitlines()[0] == SAMPLE_HEADER
         cols = read_samples(f)
         assert all(s == "I-PLAN" for s in cols["state"])
+
+
+def test_sample_log_through_the_writer_thread_keeps_every_row_in_order(
+        tmp_path: Path) -> None:
+    """As the node runs it: rows kept by the loop, written and rotated on the writer."""
+    s = settings.load(None, {"logs.dir": str(tmp_path), "logs.max_file_mb": 0.001,
+                             "logs.keep_files": 1000, "logs.min_free_mb": 0})
+    writer = DiskWriter()
+    logs = Logs(s.logs, writer)
+    for i in range(200):
+        logs.sample(i * 0.005, 0.1, 0.09, 0.0, 0.1, 0.1, (1.0, 2.0, 3.0, 4.0),
+                    (1500, 1400, 1600, 1500), 13.3, False, False, 0.2, 40.0, "I-PLAN")
+        if i % 20 == 0:
+            logs.flush()
+    logs.close()
+    assert writer.close(timeout_s=10.0)
+    files = sorted(tmp_path.glob("samples-*.csv"), key=lambda f: int(f.stem.rsplit("-", 1)[1]))
+    assert len(files) > 1  # it rotated
+    t = [x for f in files for x in read_samples(f)["t_s"]]
+    assert t == [round(i * 0.005, 3) for i in range(200)]
 
 
 def test_free_space_floor_suspends_logging(tmp_path: Path) -> None:
