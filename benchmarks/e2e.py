@@ -54,8 +54,11 @@ class StallLoggingSession(Session):
     """A Session whose companion runs under benchmarks/instrumented_node.py: every span
     slower than `threshold_ms` is a JSON line in `stall_log`."""
 
-    def __init__(self, out: Path, stall_log: Path, threshold_ms: float, **kw: Any) -> None:
-        self.stall_log, self.threshold_ms = stall_log, threshold_ms  # start_node reads them
+    def __init__(self, out: Path, stall_log: Path, threshold_ms: float,
+                 slow_disk_ms: float | None = None, **kw: Any) -> None:
+        # start_node reads them
+        self.stall_log, self.threshold_ms, self.slow_disk_ms = stall_log, threshold_ms, \
+            slow_disk_ms
         super().__init__(out, **kw)
 
     def start_node(self, name: str = "companion") -> Proc:
@@ -64,19 +67,21 @@ class StallLoggingSession(Session):
         if args[:3] != ["-m", "bimppi_link", "link"]:
             raise RuntimeError(f"unexpected companion command line {args[:3]}: the "
                                "instrumented node replaces '-m bimppi_link'")
+        slow = [] if self.slow_disk_ms is None else ["--slow-disk", f"{self.slow_disk_ms:g}"]
         return spawn(name, [str(INSTRUMENTED_NODE), str(self.stall_log),
-                            f"{self.threshold_ms:g}", *args[2:]], self.out)
+                            f"{self.threshold_ms:g}", *slow, *args[2:]], self.out)
 
 
 def session(out: Path, rate_hz: float, link: Any, stall_log: Path | None,
-            threshold_ms: float, companion_config: Path | None = None) -> Session:
+            threshold_ms: float, companion_config: Path | None = None,
+            slow_disk_ms: float | None = None) -> Session:
     kw: dict[str, Any] = {"scenario": None, "seed": 1, "speedup": 1.0,
                           "vehicle_config": "tuned", "autopilot_link": link,
                           "node_extra": ["--attitude-hz", f"{rate_hz:g}"],
                           "companion_config": companion_config}
     if stall_log is None:
         return Session(out, **kw)
-    return StallLoggingSession(out, stall_log, threshold_ms, **kw)
+    return StallLoggingSession(out, stall_log, threshold_ms, slow_disk_ms, **kw)
 
 
 def pi_scheduling(fifo: int, tmp: Path) -> Path:
@@ -97,11 +102,12 @@ def autopilot_at_fifo(pids: list[int], fifo: int) -> None:
 def companion(rate_hz: float, seconds: float, share: float | None = None,
               out: Path | None = None, stall_log: Path | None = None,
               threshold_ms: float = 5.0, companion_config: Path | None = None,
-              fifo: int | None = None) -> dict[str, Any]:
+              fifo: int | None = None, slow_disk_ms: float | None = None) -> dict[str, Any]:
     """The companion in regime I on the pipe top (tuned configuration, seed 1); with
     `stall_log`, under the stall monitor (benchmarks/instrumented_node.py); with `fifo`,
     at SCHED_FIFO `fifo` and the SITL and the probe at `fifo` + 1 (needs root or
-    RLIMIT_RTPRIO)."""
+    RLIMIT_RTPRIO); with `slow_disk_ms` (and `stall_log`), on a disk whose renames, fsyncs
+    and free-space checks each wait that long (instrumented_node.py --slow-disk)."""
     with tempfile.TemporaryDirectory(prefix="bimppi-e2e-") as tmp:
         where = out or Path(tmp)
         probes: list[Probe] = []
@@ -112,7 +118,8 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
 
         if fifo is not None:
             companion_config = pi_scheduling(fifo, Path(tmp))
-        s = session(where / "run", rate_hz, link, stall_log, threshold_ms, companion_config)
+        s = session(where / "run", rate_hz, link, stall_log, threshold_ms, companion_config,
+                    slow_disk_ms)
         if fifo is not None:
             assert s.sitl is not None
             autopilot_at_fifo([s.sitl.popen.pid, *(p.pid for p in probes)], fifo)

@@ -3,6 +3,7 @@ time, loopback): the histogram of gaps between its frames, the longest gap, the 
 HOLDs, samples skipped, latency and memory. Figures only, never asserts.
 
     python benchmarks/gaps.py [--minutes 30] [--json out.json] [--fifo PRIO]
+                              [--stalls MS [--slow-disk MS]]
 
 The goal (issue 16): longest gap <= 20 ms and no HOLD over 30 minutes on an idle machine.
 A frame gap is what the autopilot sees; INSP_TMO_MS without a frame makes it HOLD.
@@ -93,6 +94,9 @@ def main() -> None:
     p.add_argument("--stalls", type=float, default=None, metavar="MS",
                    help="run the companion under the stall monitor: every sample or periodic "
                         "round slower than MS, with its cause")
+    p.add_argument("--slow-disk", type=float, default=None, metavar="MS",
+                   help="with --stalls: every rename, fsync and free-space check of the "
+                        "companion waits MS (a busy SD card)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="keep the run's logs (SITL, truth log, companion) in DIR")
     p.add_argument("--fifo", type=int, default=None, metavar="PRIO",
@@ -102,12 +106,15 @@ def main() -> None:
         p.error("--fifo must be in 1..98")
     if not args.minutes > 0:
         p.error("--minutes must be > 0")
+    if args.slow_disk is not None and (args.stalls is None or not args.slow_disk >= 0):
+        p.error("--slow-disk needs --stalls, and MS >= 0")
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bimppi-stalls-") as tmp:
         stall_log = Path(tmp) / "stalls.jsonl" if args.stalls else None
         with StealSampler() as steal:
             r = e2e.companion(args.rate, args.minutes * 60.0, stall_log=stall_log,
-                              threshold_ms=args.stalls or 5.0, fifo=args.fifo, out=args.out)
+                              threshold_ms=args.stalls or 5.0, fifo=args.fifo, out=args.out,
+                              slow_disk_ms=args.slow_disk)
         if stall_log is not None:
             r["stalls"] = stall_summary(stall_log)
     r["load_average"] = {"start": load0, "end": os.getloadavg()}
@@ -116,6 +123,7 @@ def main() -> None:
     r["long_gaps_steal"] = steal_during_gaps(r.get("long_gaps", []), steal.steals)
     print(f"companion at {args.rate:g} Hz for {args.minutes:g} min"
           + ("" if args.fifo is None else f", SCHED_FIFO {args.fifo} (SITL {args.fifo + 1})")
+          + ("" if args.slow_disk is None else f", disk calls slowed by {args.slow_disk:g} ms")
           + " "
           f"(load average {load0[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end)")
     if "error" in r:

@@ -1,19 +1,25 @@
 """`bimppi link` with the stall monitor (bimppi_link/link/stalls.py) wrapped around its work
 from outside, node.py unchanged: for gaps.py --stalls, until the node calls it itself.
 
-    python benchmarks/instrumented_node.py STALL_LOG THRESHOLD_MS link --autopilot ...
+    python benchmarks/instrumented_node.py STALL_LOG THRESHOLD_MS [--slow-disk MS] link ...
 
 Two monitors, one open span each at a time: every ATTITUDE sample (_on_attitude), and every
 round of the loop's periodic work (_periodic: heartbeat, stats, state file). Inside them the
 things that may block are labelled: the sample log row, STATUSTEXTs, the stats report, log
 flushes, the frame's send. Each slow span is one JSON line in STALL_LOG.
+
+`--slow-disk MS` plays a busy disk (an SD card writing back): every rename, fsync and
+free-space check of the process waits MS first, on whichever thread makes it.
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import os
+import shutil
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -78,12 +84,30 @@ def install(log_path: str, threshold_s: float) -> None:
         setattr(cls, name, _labelled(both, label, getattr(cls, name)))
 
 
+def slow_disk(delay_s: float) -> None:
+    """The file-system calls a busy disk makes wait, each `delay_s` before it runs."""
+    def slowed(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            time.sleep(delay_s)
+            return fn(*args, **kwargs)
+        return wrapper
+
+    os.replace = slowed(os.replace)  # type: ignore[assignment]
+    os.fsync = slowed(os.fsync)  # type: ignore[assignment]
+    shutil.disk_usage = slowed(shutil.disk_usage)  # type: ignore[assignment]
+
+
 def main() -> int:
     log_path, threshold_ms = sys.argv[1], float(sys.argv[2])
+    rest = sys.argv[3:]
+    if rest[:1] == ["--slow-disk"]:
+        slow_disk(float(rest[1]) / 1e3)
+        rest = rest[2:]
     install(log_path, threshold_ms / 1e3)
     from bimppi_link.cli import main as cli_main
 
-    return cli_main(sys.argv[3:])
+    return cli_main(rest)
 
 
 if __name__ == "__main__":
