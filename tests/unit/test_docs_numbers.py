@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from bimppi_link import demo, protocol
+from bimppi_link.link import disk_writer, logs, node
 from bimppi_link.link.logs import SAMPLE_HEADER
 from bimppi_link.schema import CONFIG_ERROR_EXIT
 from sitl import server, session
@@ -55,6 +56,15 @@ CLAIMS: list[tuple[str, str, object, Callable[[str], object]]] = [
     ("docs/sitl.md", r"SIGKILL after (\d+(?:\.\d+)?) s", session.STOP_GRACE_S, float),
     ("docs/sitl.md", r"INSP_TMO_MS.{0,40}?(\d+\.\.\d+) ms",
      "..".join(map(str, protocol.INSP_TMO_MS_RANGE)), str),
+    ("docs/companion.md", r"\((\d+) writes waiting\)", disk_writer.MAX_BACKLOG, int),
+    ("docs/companion.md", r"the writer gets (\d+(?:\.\d+)?) s", node.DISK_CLOSE_TIMEOUT_S,
+     float),
+    ("docs/companion.md", r"Up to (\d+) lines wait", logs.STDERR_BACKLOG, int),
+    ("docs/companion.md", r"At exit the thread\s+gets (\d+(?:\.\d+)?) s",
+     logs.STDERR_CLOSE_TIMEOUT_S, float),
+    ("docs/performance.md", r"Its backlog is bounded \((\d+)\s+writes",
+     disk_writer.MAX_BACKLOG, int),
+    ("docs/performance.md", r"a bounded queue of (\d+)\)", logs.STDERR_BACKLOG, int),
 ]
 
 
