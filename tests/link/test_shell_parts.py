@@ -86,16 +86,22 @@ def test_signing_key_formats(tmp_path: Path) -> None:
         mav.load_signing_key(empty)
 
 
-def test_sample_log_rotates_and_keeps_header(tmp_path: Path) -> None:
-    s = settings.load(None, {"logs.dir": str(tmp_path), "logs.max_file_mb": 0.001,
-                             "logs.keep_files": 3, "logs.min_free_mb": 0})
-    logs = Logs(s.logs)
-    for i in range(200):
+def _write_rows(logs: Logs, n: int) -> None:
+    """`n` sample rows 5 ms apart, flushed every 20 as the node's once-a-second report
+    would, then closed."""
+    for i in range(n):
         logs.sample(i * 0.005, 0.1, 0.09, 0.0, 0.1, 0.1, (1.0, 2.0, 3.0, 4.0),
                     (1500, 1400, 1600, 1500), 13.3, False, False, 0.2, 40.0, "I-PLAN")
         if i % 20 == 0:
             logs.flush()
     logs.close()
+
+
+def test_sample_log_rotates_and_keeps_header(tmp_path: Path) -> None:
+    s = settings.load(None, {"logs.dir": str(tmp_path), "logs.max_file_mb": 0.001,
+                             "logs.keep_files": 3, "logs.min_free_mb": 0})
+    logs = Logs(s.logs)
+    _write_rows(logs, 200)
     files = sorted(tmp_path.glob("samples-*.csv"))
     assert 1 < len(files) <= 3
     for f in files:
@@ -111,12 +117,7 @@ def test_sample_log_through_the_writer_thread_keeps_every_row_in_order(
                              "logs.keep_files": 1000, "logs.min_free_mb": 0})
     writer = DiskWriter()
     logs = Logs(s.logs, writer)
-    for i in range(200):
-        logs.sample(i * 0.005, 0.1, 0.09, 0.0, 0.1, 0.1, (1.0, 2.0, 3.0, 4.0),
-                    (1500, 1400, 1600, 1500), 13.3, False, False, 0.2, 40.0, "I-PLAN")
-        if i % 20 == 0:
-            logs.flush()
-    logs.close()
+    _write_rows(logs, 200)
     assert writer.close(timeout_s=10.0)
     files = sorted(tmp_path.glob("samples-*.csv"), key=lambda f: int(f.stem.rsplit("-", 1)[1]))
     assert len(files) > 1  # it rotated
