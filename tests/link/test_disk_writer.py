@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -64,7 +65,7 @@ def test_frames_go_on_while_the_disk_is_blocked(tmp_path: Path,
         monkeypatch.setattr(os, "replace", disk.wrap(os.replace))
         monkeypatch.setattr(shutil, "disk_usage", disk.wrap(shutil.disk_usage))
         assert disk.entered.wait(10.0), "no file write within 10 s"
-        stuck_from = h.node.tel.t
+        stuck_from, stuck_wall = h.node.tel.t, time.time()
         n = len(h.ap.frames)
         # two seconds of frames at 100 Hz, the disk not answering the whole time
         wait_for(lambda: len(h.ap.frames) > n + 200, timeout=30.0)
@@ -78,7 +79,8 @@ def test_frames_go_on_while_the_disk_is_blocked(tmp_path: Path,
     rows = [t for f in sorted((tmp_path / "logs").glob("samples-*.csv"))
             for t in read_samples(f)["t_s"]]
     assert sum(stuck_from < t <= stuck_to for t in rows) >= 150
-    assert json.loads(state.read_text())["wall"] > 0
+    # and the state file is one handed over while it was stuck, or later
+    assert json.loads(state.read_text())["wall"] >= stuck_wall
 
 
 def test_jobs_run_in_the_order_handed_over() -> None:
