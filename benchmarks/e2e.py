@@ -56,9 +56,9 @@ class StallLoggingSession(Session):
 
     def __init__(self, out: Path, stall_log: Path, threshold_ms: float,
                  slow_disk_ms: float | None = None, **kw: Any) -> None:
-        # start_node reads them
-        self.stall_log, self.threshold_ms, self.slow_disk_ms = stall_log, threshold_ms, \
-            slow_disk_ms
+        self.stall_log = stall_log  # start_node reads these three
+        self.threshold_ms = threshold_ms
+        self.slow_disk_ms = slow_disk_ms
         super().__init__(out, **kw)
 
     def start_node(self, name: str = "companion") -> Proc:

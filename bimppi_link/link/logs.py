@@ -301,7 +301,7 @@ class Logs:
                state: str) -> None:
         boot = self._boot_of(t)
         f = self.samples
-        if f is not None:
+        if f is not None and not f.suspended:  # (a row to drop is not formatted)
             f.write(_ROW % (t, phi, ref, phi - ref, phi_dot, demand, torque, forces[0],
                             forces[1], forces[2], forces[3], pwm[0], pwm[1], pwm[2], pwm[3],
                             push, saturated, fault, age_ms, compute_us, state, boot))
@@ -310,7 +310,7 @@ class Logs:
                     state: str) -> None:
         boot = self._boot_of(t)
         f = self.samples
-        if f is not None:
+        if f is not None and not f.suspended:  # (a row to drop is not formatted)
             f.write(_IDLE_ROW % (t, phi, phi_dot, age_ms, state, boot))
 
     def _boot_of(self, t: float) -> int:
