@@ -132,9 +132,12 @@ class Adaptation:
         moving gear; without the braking the predicted rate ran 25-31 deg/s above the
         measured 6 deg/s at 240-300 deg on the perturbed vehicle, and the rate feedback
         on it lagged the vehicle 3 deg. Until then the configured plant and only the hold:
-        with its gravity 29 % off on the perturbed vehicle the braking made it ring."""
+        with its gravity 29 % off on the perturbed vehicle the braking made it ring. While
+        the breakaway detector sees the gear stuck, a small measured rate is noise
+        (DelayPredictor.seen_stuck)."""
         ctl = self.controller
         coulomb = self.estimate.used.coulomb_nm(push + self.weight_n * math.cos(phi))
+        predictor.seen_stuck = ctl.gear_stuck  # the rate's noise is not a motion then
         if ctl.gravity_compensation:
             predictor.set_model(ctl.plant, ctl.model.com_offset_rad, coulomb, kinetic=True,
                                 viscous_nm_s_rad=ctl.model.viscous_nm_s_rad)
@@ -214,6 +217,7 @@ class Adaptation:
             self.breakaway.reset()
         if self.predictor is not None:  # the configured plant, no friction until the next
             self.predictor.set_model(self.controller.nominal)  # sample says on what
+            self.predictor.seen_stuck = False
         self._until_free = False
         self._rescheduled()
         self.controller.set_push(self.controller.contact_push_n)

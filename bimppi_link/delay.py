@@ -24,6 +24,11 @@ _INT64_MAX = (1 << 63) - 1
 # rad/s: a measured rate this small is the estimator's noise (0.57 deg/s sigma on the SITL
 # vehicle) on a gear that may be stuck (DelayPredictor.coulomb_nm).
 STILL_RATE = math.radians(2.0)
+# rad/s: up to this a measured rate is taken as noise on a gear the caller has seen stuck
+# (DelayPredictor.seen_stuck): the horizon starts at rest. End to end the perturbed
+# vehicle's first breakaway then overshoots less; 4 deg/s hid the start of the nominal
+# one's motion too long (docs/tuning.md, "The first breakaway, measured again").
+SEEN_STUCK_MAX_RATE = math.radians(3.0)
 
 
 class LoopDelayEstimator:
@@ -234,7 +239,9 @@ class DelayPredictor:
     moving one (and `viscous_nm_s_rad` with it), as sitl/physics.py has it. Without the
     kinetic part a gear rolling under a torque that only balances gravity and friction is
     predicted accelerating: on the perturbed SITL vehicle, with the configured plant, the
-    rate came out up to 31 deg/s above the measured 6 deg/s over a 30 ms horizon.
+    rate came out up to 31 deg/s above the measured 6 deg/s over a 30 ms horizon. A gear the
+    caller has seen stuck (`seen_stuck`) starts the horizon at rest unless its measured
+    rate is beyond SEEN_STUCK_MAX_RATE: the rate's noise is not a motion.
     """
 
     def __init__(self, plant: PipeRotation, delay: float | None = None, capacity: int = 128,
@@ -262,6 +269,9 @@ class DelayPredictor:
         self.kinetic = False  # coulomb_nm (and viscous) also brake a moving gear
         self.viscous_nm_s_rad = 0.0  # N m s/rad, with `kinetic` only
         self.com_offset_rad = 0.0  # rad: d of the gravity torque s m g r sin(phi + d)
+        # The caller has seen the gear stuck (its low-passed angle, not the noisy rate): a
+        # measured rate up to SEEN_STUCK_MAX_RATE is then taken as 0 at the horizon's start.
+        self.seen_stuck = False
 
     def set_model(self, plant: PipeRotation, com_offset_rad: float = 0.0,
                   coulomb_nm: float = 0.0, kinetic: bool = False,
@@ -330,6 +340,8 @@ class DelayPredictor:
         # The torque in force at `start`: the record just before the horizon, if kept.
         tau = taus[(i0 - 1) % cap] if n_in < self._count else self._before
         p, w = phi, phi_dot
+        if self.seen_stuck and -SEEN_STUCK_MAX_RATE <= w <= SEEN_STUCK_MAX_RATE:
+            w = 0.0
         t0 = start
         # One RK4 step per recorded interval, written out here: this runs ~10-40 times per
         # sample (the horizon over 2.5 ms samples), and a call to _integrate per interval

@@ -98,3 +98,15 @@ def test_trusted_the_predictor_has_the_estimate_whole_until_a_reset() -> None:
     assert predictor.plant == adaptation.controller.nominal
     assert (predictor.com_offset_rad, predictor.coulomb_nm, predictor.kinetic) == \
         (0.0, 0.0, False)
+
+
+def test_the_predictor_is_told_when_the_gear_is_seen_stuck_and_a_reset_forgets_it() -> None:
+    adaptation, predictor = predicting()
+    for _ in range(60):  # 0.3 s standing still on top: stuck by the low-passed angle
+        adaptation.update(0.0, 0.0, output(CONTACT, 0.1), DT)
+    assert adaptation.controller.gear_stuck and predictor.seen_stuck
+    adaptation.reset()
+    assert not predictor.seen_stuck
+    for k in range(60):  # rolling at 6 deg/s: never stuck
+        adaptation.update(math.radians(0.03 * k), math.radians(6.0), output(CONTACT, 0.3), DT)
+    assert not adaptation.controller.gear_stuck and not predictor.seen_stuck

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bimppi_link.config import load
-from bimppi_link.delay import STILL_RATE, DelayPredictor
+from bimppi_link.delay import SEEN_STUCK_MAX_RATE, STILL_RATE, DelayPredictor
 from bimppi_link.plant import PipeRotation
 
 PLANT = PipeRotation.from_vehicle(load("adaptive").vehicle)
@@ -47,6 +47,32 @@ def test_moving_or_without_a_limit_it_is_the_frictionless_prediction(phi, rate, 
     if abs(torque) > 0.5 + PLANT.gravity_moment:  # nothing the limit can hold
         assert limited == free
 
+
+
+def test_a_gear_seen_stuck_is_held_whatever_the_noise_on_its_rate() -> None:
+    """A rate within SEEN_STUCK_MAX_RATE on a gear the caller has seen stuck is noise: the
+    prediction starts at rest, held within the limit, moving from rest beyond it."""
+    torque, noisy = 0.2, math.radians(2.5)  # within the limit; a rate above STILL_RATE
+    unseen = predictor(0.21, torque).predict(19 * DT, 0.0, noisy)
+    assert unseen[1] > noisy  # taken as a motion: predicted accelerating
+    seen = predictor(0.21, torque)
+    seen.seen_stuck = True
+    assert seen.predict(19 * DT, 0.0, noisy) == (0.0, 0.0)
+    over = predictor(0.15, torque)  # beyond the limit it moves, from rest
+    over.seen_stuck = True
+    assert over.predict(19 * DT, 0.0, noisy)[1] > 0.0
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-3.0, 3.0), st.floats(-1.0, 1.0), st.floats(-2.0, 2.0))
+def test_seen_stuck_changes_only_a_rate_within_its_gate(phi, rate, torque):
+    seen = predictor(0.5, torque)
+    seen.seen_stuck = True
+    plain = predictor(0.5, torque)
+    if abs(rate) > SEEN_STUCK_MAX_RATE:  # a real motion: the prediction is untouched
+        assert seen.predict(19 * DT, phi, rate) == plain.predict(19 * DT, phi, rate)
+    else:  # as if measured at rest
+        assert seen.predict(19 * DT, phi, rate) == plain.predict(19 * DT, phi, 0.0)
 
 def rolling(kinetic: bool, phi: float, rate: float, arm: float, viscous: float,
             offset: float, plant: PipeRotation = PLANT) -> DelayPredictor:
