@@ -27,9 +27,13 @@ CELLS = (  # (plan, configuration)
 )
 
 
-def run_demo(plan: str, config: str, seed: int, lockstep: float, out: Path) -> dict[str, Any]:
+def run_demo(plan: str, config: str, seed: int, lockstep: float, out: Path,
+             extra: list[str] | None = None) -> dict[str, Any]:
+    """`bimppi demo --json` once (`extra`: more of its options); its JSON, or a "crashed"
+    record with the end of its stderr."""
     cmd = [sys.executable, "-m", "bimppi_link", "demo", "--plan", plan, "--config", config,
-           "--seed", str(seed), "--lockstep", f"{lockstep:g}", "--json", "--out", str(out)]
+           "--seed", str(seed), "--lockstep", f"{lockstep:g}", "--json", "--out", str(out),
+           *(extra or [])]
     if config == "paper":
         cmd += ["--error-bound", "15"]  # its own tracking bound: the run is reported, not judged
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
