@@ -20,8 +20,9 @@ weights, plus the configured friction (0 by default).
 
 Against the gear's static friction, with `stiction_integrator` (docs/tuning.md, "The
 breakaway"): the integrator holds while the gear is stuck ahead of the reference
-(`gear_stuck`, told by the caller), and a plan leaving from rest starts from the model's
-holding torque, not from whatever the integrator held at rest.
+(`gear_stuck`, told by the caller) and runs STUCK_BEHIND_INTEGRAL_RATE times as fast while
+it is stuck behind; a plan leaving from rest starts from the model's holding torque, not
+from whatever the integrator held at rest.
 """
 
 from __future__ import annotations
@@ -39,6 +40,12 @@ from .sdre import IntegralSdreController, exact_k12_k22
 # feed-forward fades in the integrator winds up against it and throws the vehicle ahead at
 # the breakaway (2 deg/s, 1.3 s of a 1.5 deg/s^2 plan, gave 1.4 deg of overshoot offline).
 FRICTION_RAMP_RATE = math.radians(0.5)
+# The integrator's rate while the gear is stuck behind the reference (static friction holds it
+# while the reference leaves), against 1 elsewhere: the breakaway's torque is built sooner,
+# so the gear leaves with less lag and is thrown ahead less when it does. Offline, perturbed
+# cold, seeds 0-39: over 1.2 deg in 9 -> 2, worst 1.27 -> 1.23 deg (1.5 and 2.5 threw single
+# seeds further, 1.38 and 1.36); docs/tuning.md, "The integrator hurries while stuck behind".
+STUCK_BEHIND_INTEGRAL_RATE = 2.0
 
 
 class AdaptiveIntegralSdreController(IntegralSdreController):
@@ -175,7 +182,12 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             self.reset(phi, phi_dot, phi_ref, phi_ref_dot, self.last_torque)
         held = self.integral
         torque = super().step(phi, phi_dot, phi_ref, phi_ref_dot, dt, torque_limit)
-        if self.stiction_integrator and self.gear_stuck \
-                and (phi - phi_ref) * self._ref_rate > 0.0:
-            self.integral = held  # stuck ahead: wait for the reference, keep the push
+        if self.stiction_integrator and self.gear_stuck:
+            ahead = (phi - phi_ref) * self._ref_rate
+            if ahead > 0.0:
+                self.integral = held  # stuck ahead: wait for the reference, keep the push
+            elif ahead < 0.0:  # stuck behind: build the breakaway's torque sooner
+                self.integral = self._clip_integral(
+                    held + STUCK_BEHIND_INTEGRAL_RATE * (self.integral - held),
+                    self.integral_gain)
         return torque

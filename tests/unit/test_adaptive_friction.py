@@ -1,6 +1,7 @@
 """control.adaptive against the gear's friction: the feed-forward is whole early in a plan's
 ramp-in (the gear is held by static friction until it is) and does not step at the first
-sample; the integrator holds while the gear is stuck ahead of the reference."""
+sample; the integrator holds while the gear is stuck ahead of the reference and runs faster
+while it is stuck behind."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 
 from bimppi_link import config
 from bimppi_link.adaptation import Adaptation
+from bimppi_link.control.adaptive import STUCK_BEHIND_INTEGRAL_RATE
 
 CFG = config.load("adaptive")
 DT = 0.005
@@ -42,14 +44,30 @@ def _integral_after(stuck: bool, error: float, enabled: bool = True) -> tuple[fl
     return before, controller.integral
 
 
-def test_the_integrator_holds_while_stuck_ahead_of_the_reference_only() -> None:
+def test_the_integrator_holds_while_stuck_ahead_and_hurries_while_stuck_behind() -> None:
     assert CFG.adaptive.stiction_integrator
     before, after = _integral_after(stuck=True, error=0.02)  # ahead, stuck: waits
     assert after == before
-    for stuck, error, enabled in ((True, -0.02, True), (False, 0.02, True),
-                                  (True, 0.02, False)):
+    before, after = _integral_after(stuck=True, error=-0.02)  # behind, stuck: faster
+    assert after == pytest.approx(before - STUCK_BEHIND_INTEGRAL_RATE * 0.02 * DT)
+    assert STUCK_BEHIND_INTEGRAL_RATE > 1.0
+    for stuck, error, enabled in ((False, -0.02, True), (False, 0.02, True),
+                                  (True, 0.02, False), (True, -0.02, False)):
         before, after = _integral_after(stuck, error, enabled)
-        assert after == pytest.approx(before + error * DT)  # behind, moving, or off
+        assert after == pytest.approx(before + error * DT)  # moving, or off
+
+
+def test_hurrying_keeps_the_integrator_within_its_limit() -> None:
+    controller = Adaptation(CFG).controller
+    controller.integrator_limit_nm = 0.05
+    rate = math.radians(6.0)
+    controller.step(0.0, 0.0, 0.0, rate, DT, 2.5)
+    controller.gear_stuck = True
+    bound = 0.05 / controller.integral_gain
+    for _ in range(2000):  # 10 s stuck 0.1 rad behind
+        controller.step(0.0, 0.0, 0.1, rate, DT, 2.5)
+        assert abs(controller.integral) <= bound + 1e-12
+    assert abs(controller.integral) == pytest.approx(bound)
 
 
 def test_the_adaptation_tells_the_controller_when_the_gear_is_still() -> None:
