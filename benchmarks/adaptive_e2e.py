@@ -3,6 +3,7 @@ SITL vehicle, `bimppi demo` repeated.
 
     python benchmarks/adaptive_e2e.py [--seeds 1 2 3] [--batches 3] [--fixed] [--lockstep WAIT_S]
                                       [--out DIR]
+    python benchmarks/adaptive_e2e.py --summarize DIR [DIR ...]
 
 Each run is `bimppi demo --config adaptive --lockstep --seed N --json` (a separate SITL
 vehicle and companion, a cold estimate), on the nominal vehicle and with
@@ -13,14 +14,18 @@ commands reach the vehicle, and the gear's stick-slip makes that visible, so the
 are spreads over runs. `--fixed` adds the fixed (tuned) gains, one batch.
 
 Prints one line per run (max |e|, RMS, where the largest error was: the reference angle
-and the seconds into the plan) and a summary per vehicle: mean and min-max of max |e|, and
-how many runs met the issue's goal (1.0 deg nominal, 3.0 deg perturbed).
+and the seconds into the plan) and a summary per vehicle: median, mean, sd and min-max of
+max |e|, how many runs met the issue's goal (1.0 deg nominal, 3.0 deg perturbed), and in
+which stretch of the turn their largest errors were (WHERE). `--summarize DIR [DIR ...]`
+prints the summary again from the folders that earlier runs kept with `--out`, pooled,
+without flying.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import statistics
 import sys
@@ -33,6 +38,10 @@ from demo_table import run_demo
 PERTURBED = Path(__file__).resolve().parent.parent / "sitl" / "configs" \
     / "payload-friction2.yaml"
 GOAL_DEG = {"nominal": 1.0, "perturbed": 3.0}
+# Stretches of the turn by reference angle (deg), where the largest errors have been found:
+# the first breakaway (the gear leaves rest before the reference is 6.5 deg out), slips
+# before the gravity is trusted, and the switch to the gravity-compensated law near 80 deg.
+WHERE = (("breakaway", 0.0, 6.5), ("early slip", 6.5, 30.0), ("switch", 76.0, 84.0))
 
 
 def largest_error(out: Path) -> tuple[float, float] | None:
@@ -66,15 +75,44 @@ def fly(config: str, vehicle: str, seed: int, lockstep: float, out: Path) -> dic
     return run
 
 
+def stretch(reference_deg: float) -> str:
+    """The WHERE stretch a reference angle (deg, the plan's; beyond 360 wraps) is in."""
+    a = abs(reference_deg) % 360.0
+    return next((name for name, lo, hi in WHERE if lo <= a < hi), "elsewhere")
+
+
 def summary(vehicle: str, config: str, runs: list[dict[str, Any]]) -> str:
     errors = [r["max_abs_error_deg"] for r in runs if r.get("max_abs_error_deg") is not None]
     if not errors:
         return f"{vehicle} {config}: no run gave a figure"
     goal = GOAL_DEG[vehicle]
-    return (f"{vehicle:9s} {config:8s} max |e| mean {statistics.mean(errors):.2f} deg "
+    sd = statistics.stdev(errors) if len(errors) > 1 else 0.0
+    where: dict[str, int] = {}
+    for r in runs:
+        at = r.get("largest_at")
+        if at is not None:
+            where[stretch(at[0])] = where.get(stretch(at[0]), 0) + 1
+    places = ", ".join(f"{name} {where[name]}" for name in
+                       [w[0] for w in WHERE] + ["elsewhere"] if name in where)
+    return (f"{vehicle:9s} {config:8s} max |e| median {statistics.median(errors):.2f} deg, "
+            f"mean {statistics.mean(errors):.2f} +- {sd:.2f} "
             f"[{min(errors):.2f}, {max(errors):.2f}] over {len(errors)} runs; within "
             f"{goal:.1f} deg: {sum(e <= goal for e in errors)} of {len(runs)}; full turn "
-            f"flown {sum(bool(r.get('completed')) for r in runs)} of {len(runs)}")
+            f"flown {sum(bool(r.get('completed')) for r in runs)} of {len(runs)}; largest at: "
+            f"{places or 'not known'}")
+
+
+def kept_runs(dirs: list[Path]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """The runs kept by `--out` in each of `dirs` (folders CONFIG-VEHICLE-seedN-batchM with
+    the demo's result.json), by (vehicle, config), in folder-name order."""
+    results: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for d in dirs:
+        for result in sorted(d.glob("*-*-seed*-batch*/result.json")):
+            config, vehicle = result.parent.name.split("-")[:2]
+            run = json.loads(result.read_text())
+            run["largest_at"] = largest_error(result.parent)
+            results.setdefault((vehicle, config), []).append(run)
+    return results
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,7 +122,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fixed", action="store_true", help="also the tuned fixed gains, once")
     p.add_argument("--lockstep", type=float, default=1.0, metavar="WAIT_S")
     p.add_argument("--out", type=Path, help="keep every run's folder here")
+    p.add_argument("--summarize", type=Path, nargs="+", metavar="DIR",
+                   help="no flights: the summary of the runs kept in these --out folders")
     args = p.parse_args(argv)
+    if args.summarize:
+        missing = [str(d) for d in args.summarize if not d.is_dir()]
+        if missing:
+            p.error(f"--summarize: not a folder: {', '.join(missing)}")
+        kept = kept_runs(args.summarize)
+        if not kept:
+            p.error("--summarize: no kept runs (CONFIG-VEHICLE-seedN-batchM/result.json) in "
+                    + ", ".join(map(str, args.summarize)))
+        for (vehicle, config), runs in kept.items():
+            print(summary(vehicle, config, runs))
+        return 0
     cells = [("adaptive", args.batches)] + ([("tuned", 1)] if args.fixed else [])
     results: dict[tuple[str, str], list[dict[str, Any]]] = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,9 +1,12 @@
 """The pure parts of the performance benchmarks: MAVLink ids in a datagram, the latency /
-skip / gap accounting, the README section's replacement. Nothing here times anything."""
+skip / gap accounting, the README section's replacement, issue 14's end-to-end summary.
+Nothing here times anything."""
 
 from __future__ import annotations
 
 import importlib.util
+import json
+import math
 import sys
 from functools import cache
 from pathlib import Path
@@ -159,3 +162,46 @@ def test_steal_is_set_beside_the_gaps_it_fell_in() -> None:
     assert [g["steal_ms"] for g in found] == [20.0, 0.0]  # 10.50 is outside the first
     assert found[0]["gap_ms"] == 24.0 and found[1]["end_s"] == 20.0
     assert gaps.steal_jiffies() >= 0
+
+
+def _kept_run(root: Path, name: str, error_deg: float, rows: list[tuple[float, float, float]],
+              ) -> None:
+    """A folder as `adaptive_e2e.py --out` keeps it: result.json and the companion's samples
+    (rows: t s, reference deg, error deg, all in I-PLAN)."""
+    run = root / name
+    (run / "companion").mkdir(parents=True)
+    (run / "result.json").write_text(json.dumps(
+        {"max_abs_error_deg": error_deg, "completed": True, "outcome": "passed"}))
+    lines = ["t_s,phi_ref_rad,error_rad,state"] + [
+        f"{t},{math.radians(ref)},{math.radians(e)},I-PLAN" for t, ref, e in rows]
+    (run / "companion" / "samples-1.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_adaptive_e2e_summarizes_kept_runs_with_where_their_largest_errors_were(
+        tmp_path: Path) -> None:
+    e2e = bench("adaptive_e2e")
+    assert [e2e.stretch(a) for a in (0.5, 6.4, 6.5, 81.0, 200.0, 361.0)] == [
+        "breakaway", "breakaway", "early slip", "switch", "elsewhere", "breakaway"]
+    _kept_run(tmp_path, "adaptive-nominal-seed1-batch1", 0.8,
+              [(10.0, 0.0, 0.1), (11.0, 1.2, -0.8), (12.0, 81.0, 0.3)])
+    _kept_run(tmp_path, "adaptive-nominal-seed2-batch1", 1.4,
+              [(10.0, 0.0, 0.1), (20.0, 80.0, 1.4)])
+    _kept_run(tmp_path, "adaptive-perturbed-seed1-batch1", 3.5, [(0.0, 12.0, -3.5)])
+    kept = e2e.kept_runs([tmp_path])
+    assert set(kept) == {("nominal", "adaptive"), ("perturbed", "adaptive")}
+    assert kept[("nominal", "adaptive")][1]["largest_at"] == pytest.approx((80.0, 10.0))
+    line = e2e.summary("nominal", "adaptive", kept[("nominal", "adaptive")])
+    assert "median 1.10 deg" in line and "within 1.0 deg: 1 of 2" in line
+    assert line.endswith("largest at: breakaway 1, switch 1")
+    line = e2e.summary("perturbed", "adaptive", kept[("perturbed", "adaptive")])
+    assert "within 3.0 deg: 0 of 1" in line and line.endswith("early slip 1")
+
+
+def test_adaptive_e2e_summarize_names_what_it_could_not_read(tmp_path: Path,
+                                                              capsys: Any) -> None:
+    e2e = bench("adaptive_e2e")
+    for argv, said in (([str(tmp_path / "absent")], "not a folder"),
+                       ([str(tmp_path)], "no kept runs")):
+        with pytest.raises(SystemExit):
+            e2e.main(["--summarize", *argv])
+        assert said in capsys.readouterr().err
