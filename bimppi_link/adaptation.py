@@ -102,6 +102,7 @@ class Adaptation:
         # An entry into I with the load kept: until the gear has broken free, the estimated
         # gravity is not cancelled (entered_i).
         self._until_free = False
+        self._held_nm = 0.0  # N m: _held_while_stuck's
 
     def update(self, phi: float, phi_dot: float, out: InspectionOutput, dt: float) -> bool:
         """Feed one sample: the state the controller saw (phi rad unwrapped, phi_dot rad/s),
@@ -134,15 +135,34 @@ class Adaptation:
         on it lagged the vehicle 3 deg. Until then the configured plant and only the hold:
         with its gravity 29 % off on the perturbed vehicle the braking made it ring. While
         the breakaway detector sees the gear stuck, a small measured rate is noise
-        (DelayPredictor.seen_stuck)."""
+        (DelayPredictor.seen_stuck), and the Coulomb limit is at least the torque that has
+        held it (_held_while_stuck): beyond the model's limit (on the perturbed vehicle
+        the prior's is half the true one) the predictor had the standing gear moving at
+        3-17 deg/s over its horizon, measured in a companion run."""
         ctl = self.controller
         coulomb = self.estimate.used.coulomb_nm(push + self.weight_n * math.cos(phi))
         predictor.seen_stuck = ctl.gear_stuck  # the rate's noise is not a motion then
         if ctl.gravity_compensation:
+            coulomb = max(coulomb, self._held_while_stuck(phi, ctl.plant,
+                                                          ctl.model.com_offset_rad))
             predictor.set_model(ctl.plant, ctl.model.com_offset_rad, coulomb, kinetic=True,
                                 viscous_nm_s_rad=ctl.model.viscous_nm_s_rad)
         else:
+            coulomb = max(coulomb, self._held_while_stuck(phi, ctl.nominal, 0.0))
             predictor.set_model(ctl.nominal, coulomb_nm=coulomb)
+
+    def _held_while_stuck(self, phi: float, plant: PipeRotation, com_offset_rad: float
+                          ) -> float:
+        """N m: the largest driving torque (the plant's lagged torque plus the predictor's
+        gravity) that has held the gear since the detector last saw it stuck, 0 when it is
+        not: static friction is at least that, whatever the model's Coulomb limit says."""
+        lagged = None if self.breakaway is None else self.breakaway.lagged_torque
+        if not self.controller.gear_stuck or lagged is None:
+            self._held_nm = 0.0
+            return 0.0
+        gravity = plant.gravity_sign * plant.gravity_moment * math.sin(phi + com_offset_rad)
+        self._held_nm = max(self._held_nm, abs(lagged + gravity))
+        return self._held_nm
 
     def _breakaway(self, phi: float, torque: float, push: float, dt: float) -> None:
         assert self.breakaway is not None
@@ -219,6 +239,7 @@ class Adaptation:
             self.predictor.set_model(self.controller.nominal)  # sample says on what
             self.predictor.seen_stuck = False
         self._until_free = False
+        self._held_nm = 0.0
         self._rescheduled()
         self.controller.set_push(self.controller.contact_push_n)
 

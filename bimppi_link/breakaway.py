@@ -68,6 +68,12 @@ class Breakaway:
         self._history: deque[tuple[float, float, float]] = deque()  # (angle, phi, torque)
 
     @property
+    def lagged_torque(self) -> float | None:
+        """N m: the torque as the plant feels it (through the motor lag); None before the
+        first sample after a reset."""
+        return self._torque
+
+    @property
     def still_s(self) -> float:
         """s the (low-passed) angle has stayed within the band: > band / rate at any rate."""
         return self._stuck_s

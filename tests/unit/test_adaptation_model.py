@@ -110,3 +110,32 @@ def test_the_predictor_is_told_when_the_gear_is_seen_stuck_and_a_reset_forgets_i
     for k in range(60):  # rolling at 6 deg/s: never stuck
         adaptation.update(math.radians(0.03 * k), math.radians(6.0), output(CONTACT, 0.3), DT)
     assert not adaptation.controller.gear_stuck and not predictor.seen_stuck
+
+
+def test_a_gear_seen_stuck_is_predicted_held_up_to_the_torque_that_held_it() -> None:
+    adaptation, predictor = predicting()
+    phi = math.radians(5.0)
+    plant = adaptation.controller.nominal
+    gravity = plant.gravity_sign * plant.gravity_moment * math.sin(phi)
+    adaptation.update(phi, 0.0, output(CONTACT, 0.0), DT)
+    model_limit = predictor.coulomb_nm  # the estimate's Coulomb torque there
+    torque = model_limit + 0.2 - gravity  # drives 0.2 N m beyond it
+    for _ in range(200):  # 1 s still under it: seen stuck, the motor lag settled
+        adaptation.update(phi, 0.0, output(CONTACT, torque), DT)
+    assert predictor.seen_stuck
+    held = predictor.coulomb_nm
+    assert held == pytest.approx(model_limit + 0.2, abs=0.01)  # at least what held it
+    adaptation.update(phi, 0.0, output(CONTACT, 0.0), DT)
+    assert predictor.coulomb_nm == pytest.approx(held)  # still stuck: the bound stays
+    for k in range(60):  # rolling at 6 deg/s: not stuck, the model's limit again
+        adaptation.update(phi + math.radians(0.03 * k), math.radians(6.0),
+                          output(CONTACT, 0.3), DT)
+    assert not predictor.seen_stuck
+    assert predictor.coulomb_nm == pytest.approx(model_limit, rel=0.01)
+    for _ in range(200):
+        adaptation.update(phi, 0.0, output(CONTACT, torque), DT)
+    assert predictor.coulomb_nm > model_limit + 0.1
+    adaptation.reset()
+    assert predictor.coulomb_nm == 0.0  # a reset forgets the bound with the estimate
+    adaptation.update(phi, 0.0, output(CONTACT, 0.0), DT)
+    assert predictor.coulomb_nm == pytest.approx(model_limit, rel=0.01)
