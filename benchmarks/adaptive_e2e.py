@@ -24,16 +24,18 @@ without flying.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import statistics
 import sys
 import tempfile
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 from demo_table import run_demo
+
+from bimppi_link.run_metrics import ROTATION_STATE, read_all_samples
 
 PERTURBED = Path(__file__).resolve().parent.parent / "sitl" / "configs" \
     / "payload-friction2.yaml"
@@ -45,27 +47,17 @@ WHERE = (("breakaway", 0.0, 6.5), ("early slip", 6.5, 30.0), ("switch", 76.0, 84
 
 
 def largest_error(out: Path) -> tuple[float, float] | None:
-    """(reference angle deg, s into the plan) of the largest |e| in the companion's I-PLAN
-    rows, or None without them."""
-    files = sorted((out / "companion").glob("samples-*.csv"))
-    best: tuple[float, float, float] | None = None
-    start = None
-    for f in files:
-        with f.open(newline="") as fh:
-            for row in csv.DictReader(fh):
-                if row.get("state") != "I-PLAN":
-                    continue
-                try:
-                    t, ref, e = (float(row["t_s"]), float(row["phi_ref_rad"]),
-                                 float(row["error_rad"]))
-                except (KeyError, ValueError):
-                    continue
-                if not math.isfinite(e):
-                    continue
-                start = t if start is None else start
-                if best is None or abs(e) > best[0]:
-                    best = (abs(e), math.degrees(ref), t - start)
-    return None if best is None else (best[1], best[2])
+    """(reference angle deg, s into the plan) of the largest |e| in the companion's
+    ROTATION_STATE rows (the ones `bimppi demo` takes its max |e| over), or None without
+    them."""
+    cols = read_all_samples(out / "companion")
+    rows = [(abs(e), t, ref) for t, ref, e, state in
+            zip(cols["t_s"], cols["phi_ref_rad"], cols["error_rad"], cols["state"],
+                strict=True) if state == ROTATION_STATE and math.isfinite(e)]
+    if not rows:
+        return None
+    _, t, ref = max(rows, key=lambda row: row[0])  # the first of equal ones
+    return math.degrees(ref), t - rows[0][1]
 
 
 def fly(config: str, vehicle: str, seed: int, lockstep: float, out: Path) -> dict[str, Any]:
@@ -87,11 +79,8 @@ def summary(vehicle: str, config: str, runs: list[dict[str, Any]]) -> str:
         return f"{vehicle} {config}: no run gave a figure"
     goal = GOAL_DEG[vehicle]
     sd = statistics.stdev(errors) if len(errors) > 1 else 0.0
-    where: dict[str, int] = {}
-    for r in runs:
-        at = r.get("largest_at")
-        if at is not None:
-            where[stretch(at[0])] = where.get(stretch(at[0]), 0) + 1
+    where = Counter(stretch(r["largest_at"][0]) for r in runs
+                    if r.get("largest_at") is not None)
     places = ", ".join(f"{name} {where[name]}" for name in
                        [w[0] for w in WHERE] + ["elsewhere"] if name in where)
     return (f"{vehicle:9s} {config:8s} max |e| median {statistics.median(errors):.2f} deg, "

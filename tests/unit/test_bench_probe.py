@@ -18,6 +18,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v10 import ardupilotmega as mavlink1
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from bimppi_link.link.logs import SAMPLE_COLUMNS
+
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
@@ -172,8 +174,11 @@ def _kept_run(root: Path, name: str, error_deg: float, rows: list[tuple[float, f
     (run / "companion").mkdir(parents=True)
     (run / "result.json").write_text(json.dumps(
         {"max_abs_error_deg": error_deg, "completed": True, "outcome": "passed"}))
-    lines = ["t_s,phi_ref_rad,error_rad,state"] + [
-        f"{t},{math.radians(ref)},{math.radians(e)},I-PLAN" for t, ref, e in rows]
+    lines = [",".join(SAMPLE_COLUMNS)]
+    for t, ref, e in rows:
+        given = {"t_s": t, "phi_ref_rad": math.radians(ref), "error_rad": math.radians(e),
+                 "state": "I-PLAN", "boot": 1}
+        lines.append(",".join(str(given.get(name, 0.0)) for name in SAMPLE_COLUMNS))
     (run / "companion" / "samples-1.csv").write_text("\n".join(lines) + "\n")
 
 
