@@ -142,14 +142,14 @@ class Adaptation:
         ctl = self.controller
         coulomb = self.estimate.used.coulomb_nm(push + self.weight_n * math.cos(phi))
         predictor.seen_stuck = ctl.gear_stuck  # the rate's noise is not a motion then
-        if ctl.gravity_compensation:
-            coulomb = max(coulomb, self._held_while_stuck(phi, ctl.plant,
-                                                          ctl.model.com_offset_rad))
-            predictor.set_model(ctl.plant, ctl.model.com_offset_rad, coulomb, kinetic=True,
+        trusted = ctl.gravity_compensation
+        plant, offset = (ctl.plant, ctl.model.com_offset_rad) if trusted else (ctl.nominal, 0.0)
+        coulomb = max(coulomb, self._held_while_stuck(phi, plant, offset))
+        if trusted:
+            predictor.set_model(plant, offset, coulomb, kinetic=True,
                                 viscous_nm_s_rad=ctl.model.viscous_nm_s_rad)
         else:
-            coulomb = max(coulomb, self._held_while_stuck(phi, ctl.nominal, 0.0))
-            predictor.set_model(ctl.nominal, coulomb_nm=coulomb)
+            predictor.set_model(plant, coulomb_nm=coulomb)
 
     def _held_while_stuck(self, phi: float, plant: PipeRotation, com_offset_rad: float
                           ) -> float:
@@ -160,8 +160,8 @@ class Adaptation:
         if not self.controller.gear_stuck or lagged is None:
             self._held_nm = 0.0
             return 0.0
-        gravity = plant.gravity_sign * plant.gravity_moment * math.sin(phi + com_offset_rad)
-        self._held_nm = max(self._held_nm, abs(lagged + gravity))
+        self._held_nm = max(self._held_nm,
+                            abs(lagged + plant.gravity_torque(phi + com_offset_rad)))
         return self._held_nm
 
     def _breakaway(self, phi: float, torque: float, push: float, dt: float) -> None:

@@ -115,8 +115,7 @@ def test_the_predictor_is_told_when_the_gear_is_seen_stuck_and_a_reset_forgets_i
 def test_a_gear_seen_stuck_is_predicted_held_up_to_the_torque_that_held_it() -> None:
     adaptation, predictor = predicting()
     phi = math.radians(5.0)
-    plant = adaptation.controller.nominal
-    gravity = plant.gravity_sign * plant.gravity_moment * math.sin(phi)
+    gravity = adaptation.controller.nominal.gravity_torque(phi)
     adaptation.update(phi, 0.0, output(CONTACT, 0.0), DT)
     model_limit = predictor.coulomb_nm  # the estimate's Coulomb torque there
     torque = model_limit + 0.2 - gravity  # drives 0.2 N m beyond it

@@ -48,7 +48,6 @@ def test_moving_or_without_a_limit_it_is_the_frictionless_prediction(phi, rate, 
         assert limited == free
 
 
-
 def test_a_gear_seen_stuck_is_held_whatever_the_noise_on_its_rate() -> None:
     """A rate within SEEN_STUCK_MAX_RATE on a gear the caller has seen stuck is noise: the
     prediction starts at rest, held within the limit, moving from rest beyond it."""
@@ -73,6 +72,7 @@ def test_seen_stuck_changes_only_a_rate_within_its_gate(phi, rate, torque):
         assert seen.predict(19 * DT, phi, rate) == plain.predict(19 * DT, phi, rate)
     else:  # as if measured at rest
         assert seen.predict(19 * DT, phi, rate) == plain.predict(19 * DT, phi, 0.0)
+
 
 def rolling(kinetic: bool, phi: float, rate: float, arm: float, viscous: float,
             offset: float, plant: PipeRotation = PLANT) -> DelayPredictor:
