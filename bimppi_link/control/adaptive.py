@@ -13,10 +13,12 @@ for the configured model), with their own weights tuned for that structure.
 Fallback: the gravity compensation runs only while the estimator trusts the gravity terms;
 otherwise the law is the configured fixed one (configured weights, no gravity feed-forward,
 gains on the configured model), because a feed-forward from a wrong model is a disturbance
-and its weights are softer. A switch between the two is bumpless (the integrator is re-set
-so that the torque continues). Other untrusted parameters are the configured ones
-(Estimate.used), so with no estimate this is IntegralSdreController with the configured
-weights, plus the configured friction (0 by default).
+and its weights are softer. At a switch to the compensated law the integrator starts from
+0 (the trusted model carries the load); back to the configured law it is re-set so that
+the law carries the load the compensated one did (_hand_over). Other untrusted parameters
+are the configured ones (Estimate.used), so with no estimate this is
+IntegralSdreController with the configured weights, plus the configured friction (0 by
+default).
 
 Against the gear's static friction, with `stiction_integrator` (docs/tuning.md, "The
 breakaway"): the integrator holds while the gear is stuck ahead of the reference
@@ -73,7 +75,10 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         self.gravity_compensation = False  # on only while the estimate is trusted
         self._weights = {False: (q11, q22, r, integral_gain),
                          True: compensated_weights or (q11, q22, r, integral_gain)}
-        self._switch_pending = False
+        # The load (N m, the law's torque at zero error) the integrator is re-set to carry at
+        # the next step, after the law or its feed-forward changed (_hand_over); NaN: none,
+        # the trusted model carries it.
+        self._handover: float | None = None
         self.model = PlantParameters(plant.inertia, plant.gravity_moment, 0.0, 0.0, 0.0)
         self._ref_rate = 0.0
         self.last_compensation = 0.0  # N m, logged
@@ -108,9 +113,9 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             self.model = model
         self.plant = PipeRotation(model.inertia, model.gravity_moment, self.nominal.gravity_sign)
         if compensate != self.gravity_compensation:
+            self._hand_over(to_model=compensate)
             self.gravity_compensation = compensate
             self.q11, self.q22, self.r, self.integral_gain = self._weights[compensate]
-            self._switch_pending = True  # re-set the integrator at the next sample's state
 
     def set_push(self, push: float) -> None:
         """N: the push toward the pipe the mixer applied at the last sample, for the next
@@ -130,9 +135,33 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
 
     def rebase(self) -> None:
         """The feed-forward's model changed under a running integrator (a friction measured
-        at the breakaway): re-set the integrator at the next sample so that the torque
-        continues; what it had built up against the stiction is now the feed-forward."""
-        self._switch_pending = True
+        at the breakaway): re-set the integrator at the next sample so that the law carries
+        the same load; what it had built up against the stiction is now the feed-forward."""
+        self._hand_over(to_model=False)
+
+    def _hand_over(self, to_model: bool) -> None:
+        """The law or its feed-forward changes under a running integrator. At the next step
+        the integrator is re-set so that the law carries the load the old one carried (its
+        torque at zero error: feed-forward - K_I x integral) and its own proportional and
+        rate terms act on the errors; `to_model` (the gravity just trusted): the trusted
+        model carries the load, the integrator starts from 0.
+
+        Why not continue the whole torque: it holds the rate term of the moment, and the
+        configured law's integrator, which carries the gravity, swings with the stick-slip.
+        Switched so at 74-77 deg on the perturbed SITL vehicle, often in the middle of a
+        slip (12-15 deg/s where the plan asks 6), the compensated law inherited 0.03-0.09
+        N m of error as a load, which its K_I of 1.25 took seconds to unwind: 2.1-3.2 deg
+        at 78-82 deg in 4 of 6 runs (docs/tuning.md, "The switch hands the load to the
+        model")."""
+        if to_model:
+            self._handover = math.nan
+        elif self._handover is None:
+            self._handover = self.last_compensation - self.integral_gain * self.integral
+
+    def reset(self, phi: float, phi_dot: float, phi_ref: float, phi_ref_dot: float = 0.0,
+              torque: float = 0.0) -> None:
+        self._handover = None  # re-set to continue from `torque`: nothing left to hand over
+        super().reset(phi, phi_dot, phi_ref, phi_ref_dot, torque)
 
     def pd_gains(self, phi: float) -> tuple[float, float]:
         g = self.plant.input_gain
@@ -173,13 +202,14 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             # friction took (anything within +-k N), not a load, and added to the friction
             # feed-forward it broke the gear free early or late. Start from the model's
             # holding torque instead; the feed-forward brings the breakaway's.
-            self._switch_pending = False
             self.reset(phi, phi_dot, phi_ref, phi_ref_dot,
                        -self.plant.gravity_sign * self.model.gravity_moment
                        * math.sin(phi + self.model.com_offset_rad))
-        if self._switch_pending:
-            self._switch_pending = False
-            self.reset(phi, phi_dot, phi_ref, phi_ref_dot, self.last_torque)
+        if self._handover is not None:
+            load, self._handover = self._handover, None
+            ki = self.integral_gain
+            self.integral = 0.0 if math.isnan(load) or ki <= 0.0 else \
+                self._clip_integral((self.last_compensation - load) / ki, ki)
         held = self.integral
         torque = super().step(phi, phi_dot, phi_ref, phi_ref_dot, dt, torque_limit)
         if self.stiction_integrator and self.gear_stuck:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
@@ -147,14 +148,42 @@ def test_untrusted_estimate_is_exactly_the_fixed_law(states):
         assert a == b
 
 
-def test_switch_to_compensation_is_bumpless_and_bad_models_are_ignored():
+def test_at_the_switch_to_compensation_the_trusted_model_carries_the_load():
+    # The configured law's integrator carries the gravity and swings with the stick-slip;
+    # handed over as it stood, its error stayed as a load the soft compensated K_I took
+    # seconds to unwind. From the switch the model carries the load: the integrator
+    # starts from 0 and integrates this sample's error.
     _, adaptive = _pair()
     for _ in range(50):
-        before = adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
+        adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
+    assert abs(adaptive.integral) > 1e-3  # the configured law's integrator is running
     adaptive.set_model(PlantParameters(0.04, 1.5, 0.05, 0.0, 0.01))  # trusted, compensate
     assert adaptive.gravity_compensation
-    after = adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
-    assert abs(after - before) < 0.02  # N m: one sample's integration, not a jump
+    torque = adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
+    assert adaptive.integral == pytest.approx(0.01 * DT, rel=1e-9)
+    kp, _ = adaptive.pd_gains(0.5)  # the rate is the reference's: no rate term
+    assert torque == pytest.approx(adaptive.feedforward(0.5) - kp * 0.01
+                                   - adaptive.integral_gain * 0.01 * DT)
+
+
+def test_back_to_the_configured_law_the_load_is_carried_not_the_slip():
+    # Trust lost in the middle of a slip: the configured law takes over the load the
+    # compensated one carried (its torque at zero error), not the slip's rate term.
+    _, adaptive = _pair()
+    adaptive.set_model(PlantParameters(0.04, 1.5, 0.05, 0.0, 0.01))
+    for _ in range(50):
+        adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
+    adaptive.step(0.5, 0.35, 0.5, 0.1, DT, 2.5)  # slipping at 3.5 x the reference's rate
+    load = adaptive.last_compensation - adaptive.integral_gain * adaptive.integral
+    adaptive.set_model(RlsEstimator(NOMINAL, WEIGHT).estimate())  # nothing trusted
+    assert not adaptive.gravity_compensation
+    at_zero_error = adaptive.step(0.5, 0.1, 0.5, 0.1, DT, 2.5)
+    assert at_zero_error == pytest.approx(load, abs=1e-12)
+
+
+def test_bad_models_are_ignored():
+    _, adaptive = _pair()
+    adaptive.set_model(PlantParameters(0.04, 1.5, 0.05, 0.0, 0.01))
     adaptive.set_model(PlantParameters(math.nan, 1.5, 0.0, 0.0, 0.0))
     assert adaptive.model.inertia == 0.04
 
