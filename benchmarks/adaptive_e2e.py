@@ -3,7 +3,7 @@ SITL vehicle, `bimppi demo` repeated.
 
     python benchmarks/adaptive_e2e.py [--seeds 1 2 3] [--batches 3] [--fixed] [--lockstep WAIT_S]
                                       [--out DIR]
-    python benchmarks/adaptive_e2e.py --summarize DIR [DIR ...]
+    python benchmarks/adaptive_e2e.py --summarize DIR [DIR ...] [--plot FILE.png]
 
 Each run is `bimppi demo --config adaptive --lockstep --seed N --json` (a separate SITL
 vehicle and companion, a cold estimate), on the nominal vehicle and with
@@ -18,7 +18,8 @@ and the seconds into the plan) and a summary per vehicle: median, mean, sd and m
 max |e|, how many runs met the issue's goal (1.0 deg nominal, 3.0 deg perturbed), and in
 which stretch of the turn their largest errors were (WHERE). `--summarize DIR [DIR ...]`
 prints the summary again from the folders that earlier runs kept with `--out`, pooled,
-without flying.
+without flying; `--plot FILE.png` draws every kept run's error against the reference angle,
+a panel per vehicle, a colour per folder (to set two trees' runs side by side).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from typing import Any
 from demo_table import run_demo
 
 from bimppi_link.run_metrics import ROTATION_STATE, read_all_samples
+from bimppi_link.sim.plots import require_matplotlib
 
 PERTURBED = Path(__file__).resolve().parent.parent / "sitl" / "configs" \
     / "payload-friction2.yaml"
@@ -46,18 +48,23 @@ GOAL_DEG = {"nominal": 1.0, "perturbed": 3.0}
 WHERE = (("breakaway", 0.0, 6.5), ("early slip", 6.5, 30.0), ("switch", 76.0, 84.0))
 
 
-def largest_error(out: Path) -> tuple[float, float] | None:
-    """(reference angle deg, s into the plan) of the largest |e| in the companion's
-    ROTATION_STATE rows (the ones `bimppi demo` takes its max |e| over), or None without
-    them."""
+def rotation_rows(out: Path) -> list[tuple[float, float, float]]:
+    """(t s, reference rad, error rad) of the companion's ROTATION_STATE rows (the ones
+    `bimppi demo` takes its max |e| over) in a run's folder, finite errors only."""
     cols = read_all_samples(out / "companion")
-    rows = [(abs(e), t, ref) for t, ref, e, state in
+    return [(t, ref, e) for t, ref, e, state in
             zip(cols["t_s"], cols["phi_ref_rad"], cols["error_rad"], cols["state"],
                 strict=True) if state == ROTATION_STATE and math.isfinite(e)]
+
+
+def largest_error(out: Path) -> tuple[float, float] | None:
+    """(reference angle deg, s into the plan) of the largest |e| in a run's rotation
+    rows, or None without them."""
+    rows = rotation_rows(out)
     if not rows:
         return None
-    _, t, ref = max(rows, key=lambda row: row[0])  # the first of equal ones
-    return math.degrees(ref), t - rows[0][1]
+    t, ref, _ = max(rows, key=lambda row: abs(row[2]))  # the first of equal ones
+    return math.degrees(ref), t - rows[0][0]
 
 
 def fly(config: str, vehicle: str, seed: int, lockstep: float, out: Path) -> dict[str, Any]:
@@ -100,8 +107,40 @@ def kept_runs(dirs: list[Path]) -> dict[tuple[str, str], list[dict[str, Any]]]:
             config, vehicle = result.parent.name.split("-")[:2]
             run = json.loads(result.read_text())
             run["largest_at"] = largest_error(result.parent)
+            run["folder"] = result.parent
             results.setdefault((vehicle, config), []).append(run)
     return results
+
+
+def plot(dirs: list[Path], path: Path) -> Path:
+    """Every kept run's error against the reference angle: a panel per vehicle, a colour
+    per folder of `dirs`, the goal as dashed lines."""
+    plt = require_matplotlib()
+    vehicles = list(GOAL_DEG)
+    fig, axes = plt.subplots(len(vehicles), 1, figsize=(9.0, 6.5), sharex=True)
+    for i, d in enumerate(dirs):
+        colour = f"C{i % 10}"
+        for (vehicle, _config), runs in kept_runs([d]).items():
+            ax = axes[vehicles.index(vehicle)]
+            for n, run in enumerate(runs):
+                rows = rotation_rows(run["folder"])
+                ax.plot([math.degrees(ref) for _, ref, _ in rows],
+                        [math.degrees(e) for _, _, e in rows], color=colour, lw=0.6,
+                        alpha=0.6, label=f"{d.name} ({len(runs)} runs)" if n == 0 else None)
+    for ax, vehicle in zip(axes, vehicles, strict=True):
+        goal = GOAL_DEG[vehicle]
+        for y in (-goal, goal):
+            ax.axhline(y, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(f"{vehicle}: e (deg)")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("reference angle (deg)")
+    fig.suptitle("adaptive, end to end: the error of each lock-step run (goal dashed)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,7 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, help="keep every run's folder here")
     p.add_argument("--summarize", type=Path, nargs="+", metavar="DIR",
                    help="no flights: the summary of the runs kept in these --out folders")
+    p.add_argument("--plot", type=Path, metavar="FILE.png",
+                   help="with --summarize: each kept run's error against the reference")
     args = p.parse_args(argv)
+    if args.plot and not args.summarize:
+        p.error("--plot needs --summarize (the folders whose runs it draws)")
     if args.summarize:
         missing = [str(d) for d in args.summarize if not d.is_dir()]
         if missing:
@@ -124,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
                     + ", ".join(map(str, args.summarize)))
         for (vehicle, config), runs in kept.items():
             print(summary(vehicle, config, runs))
+        if args.plot:
+            print(f"plot: {plot(args.summarize, args.plot)}")
         return 0
     cells = [("adaptive", args.batches)] + ([("tuned", 1)] if args.fixed else [])
     results: dict[tuple[str, str], list[dict[str, Any]]] = {}

@@ -202,6 +202,23 @@ def test_adaptive_e2e_summarizes_kept_runs_with_where_their_largest_errors_were(
     assert "within 3.0 deg: 0 of 1" in line and line.endswith("early slip 1")
 
 
+def test_adaptive_e2e_plots_the_kept_runs_of_each_folder(tmp_path: Path, capsys: Any) -> None:
+    e2e = bench("adaptive_e2e")
+    for tree in ("before", "after"):
+        _kept_run(tmp_path / tree, "adaptive-nominal-seed1-batch1", 0.8,
+                  [(10.0, 0.0, 0.1), (11.0, 1.2, -0.8)])
+        _kept_run(tmp_path / tree, "adaptive-perturbed-seed1-batch1", 2.0,
+                  [(10.0, 0.0, 0.3), (11.0, 80.0, 2.0)])
+    png = tmp_path / "e.png"
+    assert e2e.main(["--summarize", str(tmp_path / "before"), str(tmp_path / "after"),
+                     "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"plot: {png}" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        e2e.main(["--plot", str(png)])  # nothing to draw without kept folders
+    assert "--plot needs --summarize" in capsys.readouterr().err
+
+
 def test_adaptive_e2e_summarize_names_what_it_could_not_read(tmp_path: Path,
                                                               capsys: Any) -> None:
     e2e = bench("adaptive_e2e")
