@@ -149,10 +149,11 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         Why not continue the whole torque: it holds the rate term of the moment, and the
         configured law's integrator, which carries the gravity, swings with the stick-slip.
         Switched so at 74-77 deg on the perturbed SITL vehicle, often in the middle of a
-        slip (12-15 deg/s where the plan asks 6), the compensated law inherited 0.03-0.09
-        N m of error as a load, which its K_I of 1.25 took seconds to unwind: 2.1-3.2 deg
-        at 78-82 deg in 4 of 6 runs (docs/tuning.md, "The switch hands the load to the
-        model")."""
+        slip (12-15 deg/s where the plan asks 6), the compensated law braked 0.07-0.13 N m
+        less than its model asked, which its K_I of 1.25 took seconds to unwind: 2.1-3.2
+        deg ahead at 78-82 deg in 4 of 6 runs (docs/tuning.md, "The switch hands the load
+        to the model"). A breakaway's `rebase` carries the load too: continuing the torque
+        there threw the nominal gear 1.45-1.64 deg ahead in 2 of 6 companion runs."""
         if to_model:
             self._handover = math.nan
         elif self._handover is None:
