@@ -48,6 +48,12 @@ FRICTION_RAMP_RATE = math.radians(0.5)
 # cold, seeds 0-39: over 1.2 deg in 9 -> 2, worst 1.27 -> 1.23 deg (1.5 and 2.5 threw single
 # seeds further, 1.38 and 1.36); docs/tuning.md, "The integrator hurries while stuck behind".
 STUCK_BEHIND_INTEGRAL_RATE = 2.0
+# N m: at the switch to the compensated law the trusted model's load replaces the configured
+# law's by up to this much (_hand_over). The configured law's integrator swings with the
+# stick-slip: its load differed from the trusted model's by -0.04 to +0.09 N m in seven
+# traced switches on the perturbed SITL vehicle. A larger difference is a model error, not a
+# swing: the integrator keeps the excess, and the torque steps by no more than this.
+MODEL_HANDOVER_NM = 0.1
 
 
 class AdaptiveIntegralSdreController(IntegralSdreController):
@@ -75,10 +81,9 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         self.gravity_compensation = False  # on only while the estimate is trusted
         self._weights = {False: (q11, q22, r, integral_gain),
                          True: compensated_weights or (q11, q22, r, integral_gain)}
-        # The load (N m, the law's torque at zero error) the integrator is re-set to carry at
-        # the next step, after the law or its feed-forward changed (_hand_over); NaN: none,
-        # the trusted model carries it.
-        self._handover: float | None = None
+        # After the law or its feed-forward changed (_hand_over): the old law's load (N m, its
+        # torque at zero error) and whether the trusted model takes it over at the next step.
+        self._handover: tuple[float, bool] | None = None
         self.model = PlantParameters(plant.inertia, plant.gravity_moment, 0.0, 0.0, 0.0)
         self._ref_rate = 0.0
         self.last_compensation = 0.0  # N m, logged
@@ -144,7 +149,9 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         the integrator is re-set so that the law carries the load the old one carried (its
         torque at zero error: feed-forward - K_I x integral) and its own proportional and
         rate terms act on the errors; `to_model` (the gravity just trusted): the trusted
-        model carries the load, the integrator starts from 0.
+        model carries the load, the integrator starts from 0, unless the model's load is
+        further than MODEL_HANDOVER_NM from the old law's: then the integrator keeps the
+        excess.
 
         Why not continue the whole torque: it holds the rate term of the moment, and the
         configured law's integrator, which carries the gravity, swings with the stick-slip.
@@ -154,10 +161,11 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         deg ahead at 78-82 deg in 4 of 6 runs (docs/tuning.md, "The switch hands the load
         to the model"). A breakaway's `rebase` carries the load too: continuing the torque
         there threw the nominal gear 1.45-1.64 deg ahead in 2 of 6 companion runs."""
-        if to_model:
-            self._handover = math.nan
-        elif self._handover is None:
-            self._handover = self.last_compensation - self.integral_gain * self.integral
+        if self._handover is None:
+            load = self.last_compensation - self.integral_gain * self.integral
+        else:  # changed twice before a step: the load is the one the last step flew with
+            load, to_model = self._handover[0], to_model or self._handover[1]
+        self._handover = (load, to_model)
 
     def reset(self, phi: float, phi_dot: float, phi_ref: float, phi_ref_dot: float = 0.0,
               torque: float = 0.0) -> None:
@@ -207,10 +215,11 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
                        -self.plant.gravity_sign * self.model.gravity_moment
                        * math.sin(phi + self.model.com_offset_rad))
         if self._handover is not None:
-            load, self._handover = self._handover, None
-            ki = self.integral_gain
-            self.integral = 0.0 if math.isnan(load) or ki <= 0.0 else \
-                self._clip_integral((self.last_compensation - load) / ki, ki)
+            (load, to_model), self._handover = self._handover, None
+            ff, ki = self.last_compensation, self.integral_gain
+            if to_model:  # the model's load, within MODEL_HANDOVER_NM of the old law's
+                load = min(max(ff, load - MODEL_HANDOVER_NM), load + MODEL_HANDOVER_NM)
+            self.integral = 0.0 if ki <= 0.0 else self._clip_integral((ff - load) / ki, ki)
         held = self.integral
         torque = super().step(phi, phi_dot, phi_ref, phi_ref_dot, dt, torque_limit)
         if self.stiction_integrator and self.gear_stuck:

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from bimppi_link import config
 from bimppi_link.control import IntegralSdreController
-from bimppi_link.control.adaptive import AdaptiveIntegralSdreController
+from bimppi_link.control.adaptive import MODEL_HANDOVER_NM, AdaptiveIntegralSdreController
 from bimppi_link.identify import EstimatorSettings, PlantParameters, RlsEstimator
 from bimppi_link.plant import PipeRotation
 
@@ -148,22 +148,44 @@ def test_untrusted_estimate_is_exactly_the_fixed_law(states):
         assert a == b
 
 
+def _configured_load_after_a_run(adaptive, phi: float) -> float:
+    """Run the configured law with an error so that its integrator carries something; its
+    load (torque at zero error) at the last step."""
+    for _ in range(50):
+        adaptive.step(phi, 0.1, phi - 0.01, 0.1, DT, 2.5)
+    assert abs(adaptive.integral) > 1e-3
+    return adaptive.last_compensation - adaptive.integral_gain * adaptive.integral
+
+
 def test_at_the_switch_to_compensation_the_trusted_model_carries_the_load():
     # The configured law's integrator carries the gravity and swings with the stick-slip;
     # handed over as it stood, its error stayed as a load the soft compensated K_I took
-    # seconds to unwind. From the switch the model carries the load: the integrator
-    # starts from 0 and integrates this sample's error.
+    # seconds to unwind. From the switch the model carries the load: the integrator starts
+    # from 0 (here the model's load is within MODEL_HANDOVER_NM of the old law's).
     _, adaptive = _pair()
-    for _ in range(50):
-        adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
-    assert abs(adaptive.integral) > 1e-3  # the configured law's integrator is running
-    adaptive.set_model(PlantParameters(0.04, 1.5, 0.05, 0.0, 0.01))  # trusted, compensate
+    phi = 0.02
+    old = _configured_load_after_a_run(adaptive, phi)
+    adaptive.set_model(PlantParameters(0.04, 1.5, 0.0, 0.0, 0.0))  # trusted, compensate
     assert adaptive.gravity_compensation
-    torque = adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
-    assert adaptive.integral == pytest.approx(0.01 * DT, rel=1e-9)
-    kp, _ = adaptive.pd_gains(0.5)  # the rate is the reference's: no rate term
-    assert torque == pytest.approx(adaptive.feedforward(0.5) - kp * 0.01
-                                   - adaptive.integral_gain * 0.01 * DT)
+    model_load = adaptive.feedforward(phi)
+    assert abs(model_load - old) < MODEL_HANDOVER_NM
+    at_zero_error = adaptive.step(phi, 0.1, phi, 0.1, DT, 2.5)
+    assert adaptive.integral == 0.0
+    assert at_zero_error == pytest.approx(model_load, abs=1e-12)
+
+
+def test_a_model_far_from_the_configured_load_steps_the_torque_by_the_bound_only():
+    # A trusted model whose load is far from what the configured law carried: a model
+    # error rather than a swing. The integrator keeps the excess.
+    _, adaptive = _pair()
+    phi = 0.5
+    old = _configured_load_after_a_run(adaptive, phi)
+    adaptive.set_model(PlantParameters(0.04, 1.5, 0.0, 0.0, 0.0))
+    model_load = adaptive.feedforward(phi)
+    assert abs(model_load - old) > 3 * MODEL_HANDOVER_NM
+    at_zero_error = adaptive.step(phi, 0.1, phi, 0.1, DT, 2.5)
+    toward_model = math.copysign(MODEL_HANDOVER_NM, model_load - old)
+    assert at_zero_error == pytest.approx(old + toward_model, abs=1e-12)
 
 
 def test_back_to_the_configured_law_the_load_is_carried_not_the_slip():
