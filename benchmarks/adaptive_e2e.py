@@ -68,6 +68,14 @@ def largest_error(out: Path) -> tuple[float, float] | None:
 
 
 def fly(config: str, vehicle: str, seed: int, lockstep: float, out: Path) -> dict[str, Any]:
+    """One `bimppi demo` into `out`, which must not exist yet: a companion started in a
+    folder another one used reads its state file and flies warm (two of these benchmarks
+    given one --out at once mixed their runs so)."""
+    try:
+        out.mkdir(parents=True)
+    except FileExistsError:
+        raise SystemExit(f"adaptive_e2e: {out} already holds a run; give --out a new "
+                         "folder (a run in a used one starts from its learned load)") from None
     extra = ["--sitl-config", str(PERTURBED)] if vehicle == "perturbed" else []
     run = run_demo("full", config, seed, lockstep, out, extra)
     run["largest_at"] = largest_error(out)

@@ -219,6 +219,16 @@ def test_adaptive_e2e_plots_the_kept_runs_of_each_folder(tmp_path: Path, capsys:
     assert "--plot needs --summarize" in capsys.readouterr().err
 
 
+def test_adaptive_e2e_refuses_to_fly_into_a_used_folder(tmp_path: Path) -> None:
+    # A companion started where another one ran reads its state file: a warm start
+    # counted as a cold run.
+    e2e = bench("adaptive_e2e")
+    used = tmp_path / "adaptive-nominal-seed1-batch1"
+    used.mkdir()
+    with pytest.raises(SystemExit, match="already holds a run"):
+        e2e.fly("adaptive", "nominal", 1, 1.0, used)
+
+
 def test_adaptive_e2e_summarize_names_what_it_could_not_read(tmp_path: Path,
                                                               capsys: Any) -> None:
     e2e = bench("adaptive_e2e")
