@@ -157,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batches", type=int, default=3)
     p.add_argument("--fixed", action="store_true", help="also the tuned fixed gains, once")
     p.add_argument("--lockstep", type=float, default=1.0, metavar="WAIT_S")
-    p.add_argument("--out", type=Path, help="keep every run's folder here")
+    p.add_argument("--out", type=Path, help="keep every run's folder here (a folder no "
+                   "earlier run used: a companion reads the state file it finds)")
     p.add_argument("--summarize", type=Path, nargs="+", metavar="DIR",
                    help="no flights: the summary of the runs kept in these --out folders")
     p.add_argument("--plot", type=Path, metavar="FILE.png",
