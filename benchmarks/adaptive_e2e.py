@@ -57,10 +57,9 @@ def rotation_rows(out: Path) -> list[tuple[float, float, float]]:
                 strict=True) if state == ROTATION_STATE and math.isfinite(e)]
 
 
-def largest_error(out: Path) -> tuple[float, float] | None:
-    """(reference angle deg, s into the plan) of the largest |e| in a run's rotation
-    rows, or None without them."""
-    rows = rotation_rows(out)
+def largest_at(rows: list[tuple[float, float, float]]) -> tuple[float, float] | None:
+    """(reference angle deg, s into the plan) of the largest |e| in a run's rotation_rows,
+    or None without them."""
     if not rows:
         return None
     t, ref, _ = max(rows, key=lambda row: abs(row[2]))  # the first of equal ones
@@ -78,7 +77,7 @@ def fly(config: str, vehicle: str, seed: int, lockstep: float, out: Path) -> dic
                          "folder (a run in a used one starts from its learned load)") from None
     extra = ["--sitl-config", str(PERTURBED)] if vehicle == "perturbed" else []
     run = run_demo("full", config, seed, lockstep, out, extra)
-    run["largest_at"] = largest_error(out)
+    run["largest_at"] = largest_at(rotation_rows(out))
     return run
 
 
@@ -108,33 +107,38 @@ def summary(vehicle: str, config: str, runs: list[dict[str, Any]]) -> str:
 
 def kept_runs(dirs: list[Path]) -> dict[tuple[str, str], list[dict[str, Any]]]:
     """The runs kept by `--out` in each of `dirs` (folders CONFIG-VEHICLE-seedN-batchM with
-    the demo's result.json), by (vehicle, config), in folder-name order."""
+    the demo's result.json), by (vehicle, config), in folder-name order; each with its
+    rotation_rows, read once, and the folder of `dirs` it came from ("kept_in")."""
     results: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for d in dirs:
         for result in sorted(d.glob("*-*-seed*-batch*/result.json")):
             config, vehicle = result.parent.name.split("-")[:2]
             run = json.loads(result.read_text())
-            run["largest_at"] = largest_error(result.parent)
-            run["folder"] = result.parent
+            run["rows"] = rotation_rows(result.parent)
+            run["largest_at"] = largest_at(run["rows"])
+            run["kept_in"] = d
             results.setdefault((vehicle, config), []).append(run)
     return results
 
 
-def plot(dirs: list[Path], path: Path) -> Path:
-    """Every kept run's error against the reference angle: a panel per vehicle, a colour
-    per folder of `dirs`, the goal as dashed lines."""
+def plot(kept: dict[tuple[str, str], list[dict[str, Any]]], dirs: list[Path],
+         path: Path) -> Path:
+    """Every kept run's error against the reference angle (kept_runs(dirs)): a panel per
+    vehicle, a colour per folder of `dirs`, the goal as dashed lines."""
     plt = require_matplotlib()
     vehicles = list(GOAL_DEG)
     fig, axes = plt.subplots(len(vehicles), 1, figsize=(9.0, 6.5), sharex=True)
-    for i, d in enumerate(dirs):
-        colour = f"C{i % 10}"
-        for (vehicle, _config), runs in kept_runs([d]).items():
-            ax = axes[vehicles.index(vehicle)]
-            for n, run in enumerate(runs):
-                rows = rotation_rows(run["folder"])
-                ax.plot([math.degrees(ref) for _, ref, _ in rows],
-                        [math.degrees(e) for _, _, e in rows], color=colour, lw=0.6,
-                        alpha=0.6, label=f"{d.name} ({len(runs)} runs)" if n == 0 else None)
+    for (vehicle, _config), runs in kept.items():
+        ax = axes[vehicles.index(vehicle)]
+        per_folder = Counter(run["kept_in"] for run in runs)
+        labelled: set[Path] = set()
+        for run in runs:
+            d, rows = run["kept_in"], run["rows"]
+            label = None if d in labelled else f"{d.name} ({per_folder[d]} runs)"
+            labelled.add(d)
+            ax.plot([math.degrees(ref) for _, ref, _ in rows],
+                    [math.degrees(e) for _, _, e in rows], color=f"C{dirs.index(d) % 10}",
+                    lw=0.6, alpha=0.6, label=label)
     for ax, vehicle in zip(axes, vehicles, strict=True):
         goal = GOAL_DEG[vehicle]
         for y in (-goal, goal):
@@ -177,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         for (vehicle, config), runs in kept.items():
             print(summary(vehicle, config, runs))
         if args.plot:
-            print(f"plot: {plot(args.summarize, args.plot)}")
+            print(f"plot: {plot(kept, args.summarize, args.plot)}")
         return 0
     cells = [("adaptive", args.batches)] + ([("tuned", 1)] if args.fixed else [])
     results: dict[tuple[str, str], list[dict[str, Any]]] = {}
