@@ -144,14 +144,19 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         the same load; what it had built up against the stiction is now the feed-forward."""
         self._hand_over(to_model=False)
 
+    @property
+    def load_nm(self) -> float:
+        """N m: the load the law carried at the last step, its torque at zero error
+        (feed-forward - K_I x integral)."""
+        return self.last_compensation - self.integral_gain * self.integral
+
     def _hand_over(self, to_model: bool) -> None:
         """The law or its feed-forward changes under a running integrator. At the next step
-        the integrator is re-set so that the law carries the load the old one carried (its
-        torque at zero error: feed-forward - K_I x integral) and its own proportional and
-        rate terms act on the errors; `to_model` (the gravity just trusted): the trusted
-        model carries the load, the integrator starts from 0, unless the model's load is
-        further than MODEL_HANDOVER_NM from the old law's: then the integrator keeps the
-        excess.
+        the integrator is re-set so that the law carries the load the old one carried
+        (load_nm) and its own proportional and rate terms act on the errors; `to_model`
+        (the gravity just trusted): the trusted model carries the load, the integrator
+        starts from 0, unless the model's load is further than MODEL_HANDOVER_NM from the
+        old law's: then the integrator keeps the excess.
 
         Why not continue the whole torque: it holds the rate term of the moment, and the
         configured law's integrator, which carries the gravity, swings with the stick-slip.
@@ -162,7 +167,7 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         to the model"). A breakaway's `rebase` carries the load too: continuing the torque
         there threw the nominal gear 1.45-1.64 deg ahead in 2 of 6 companion runs."""
         if self._handover is None:
-            load = self.last_compensation - self.integral_gain * self.integral
+            load = self.load_nm
         else:  # changed twice before a step: the load is the one the last step flew with
             load, to_model = self._handover[0], to_model or self._handover[1]
         self._handover = (load, to_model)

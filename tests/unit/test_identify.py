@@ -154,7 +154,7 @@ def _configured_load_after_a_run(adaptive, phi: float) -> float:
     for _ in range(50):
         adaptive.step(phi, 0.1, phi - 0.01, 0.1, DT, 2.5)
     assert abs(adaptive.integral) > 1e-3
-    return adaptive.last_compensation - adaptive.integral_gain * adaptive.integral
+    return adaptive.load_nm
 
 
 def test_at_the_switch_to_compensation_the_trusted_model_carries_the_load():
@@ -196,7 +196,7 @@ def test_back_to_the_configured_law_the_load_is_carried_not_the_slip():
     for _ in range(50):
         adaptive.step(0.5, 0.1, 0.49, 0.1, DT, 2.5)
     adaptive.step(0.5, 0.35, 0.5, 0.1, DT, 2.5)  # slipping at 3.5 x the reference's rate
-    load = adaptive.last_compensation - adaptive.integral_gain * adaptive.integral
+    load = adaptive.load_nm
     adaptive.set_model(RlsEstimator(NOMINAL, WEIGHT).estimate())  # nothing trusted
     assert not adaptive.gravity_compensation
     at_zero_error = adaptive.step(0.5, 0.1, 0.5, 0.1, DT, 2.5)
