@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 
+import bench_scripts
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "delay_tolerance.py"
 
 
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("delay_tolerance", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return bench_scripts.load("delay_tolerance")
 
 
 def test_grid_is_every_loss_with_every_delay(bench: ModuleType) -> None:

@@ -4,14 +4,12 @@ Nothing here times anything."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
-from functools import cache
 from pathlib import Path
 from typing import Any
 
+import bench_scripts
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -20,19 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bimppi_link.link.logs import SAMPLE_COLUMNS
 
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
-@cache
-def bench(name: str) -> Any:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))  # the scripts import each other by name
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+bench = bench_scripts.load
 
 
 def _attitude(mav: Any) -> bytes:
