@@ -59,12 +59,14 @@ class _Discard:
 class Bench:
     """A node on loopback and the peer that feeds it."""
 
-    def __init__(self, log_dir: str, delay_ms: float) -> None:
+    def __init__(self, log_dir: str, delay_ms: float,
+                 overrides: dict[str, object] | None = None) -> None:
         ap_port, gcs_port = free_udp_port(), free_udp_port()
         settings = companion_settings.load(None, {
             "link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
             "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}", "logs.dir": log_dir,
-            "streams.attitude_hz": 1000.0 / PERIOD_MS, "vehicle_config": "tuned"})
+            "streams.attitude_hz": 1000.0 / PERIOD_MS, "vehicle_config": "tuned",
+            **(overrides or {})})
         self.node = Node(settings, config.load("tuned"))
         self.peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.peer.bind(("127.0.0.1", 0))
@@ -91,13 +93,19 @@ class Bench:
             self._send(self.mav.actuator_control_target_encode(
                 0, int(EchoState.NOT_INSPECTING), [0.0] * 7 + [AUTOPILOT_CONTRACT_VERSION]))
 
-    def sample(self) -> float:
-        """One ATTITUDE answered: this thread's CPU seconds in the node's loop round."""
+    def send_attitude(self) -> float:
+        """The next ATTITUDE sample to the node, not yet handled: its roll, rad."""
         self.boot_ms += PERIOD_MS
         t = self.boot_ms
+        roll = 0.02 * math.sin(t / 700.0)
         self.peer.sendto(bytes(self.mav.attitude_encode(
-            int(t), 0.02 * math.sin(t / 700.0), 0.0, 0.0, 0.0, 0.0, 0.0).pack(self.mav)),
-            self.to_node)
+            int(t), roll, 0.0, 0.0, 0.0, 0.0, 0.0).pack(self.mav)), self.to_node)
+        return roll
+
+    def sample(self) -> float:
+        """One ATTITUDE answered: this thread's CPU seconds in the node's loop round."""
+        self.send_attitude()
+        t = self.boot_ms
         c0 = time.thread_time()
         self.node.poll_once(0.1)
         cpu = time.thread_time() - c0

@@ -414,7 +414,7 @@ class CompanionValue(StrEnum):
     COMPUTE = "LNK_CMP"  # us, mean time in the inspection loop per answered sample
     COMPUTE_MAX = "LNK_CMPX"  # us, the largest
     MISSED = "LNK_MISS"  # samples lost on the way, total
-    SKIPPED = "LNK_SKIP"  # samples not answered because a newer one was queued, total
+    SKIPPED = "LNK_SKIP"  # samples unanswered: more were queued than catch_up_samples, total
     GLITCHES = "LNK_GLIT"  # samples the angle tracker refused, total
     DELAY = "LNK_DLY"  # ms, the measured loop delay (0: unknown)
     FRAMES = "LNK_FRMS"  # frames sent, total

@@ -23,7 +23,7 @@ class LoopStats:
         self.garbage = 0
         self.bad = 0
         self.glitches = 0  # samples the angle tracker refused (disagreed with the gyro)
-        self.skipped = 0  # samples not answered because a newer one was queued (total)
+        self.skipped = 0  # samples unanswered: more queued than streams.catch_up_samples (total)
         self.reset_period()
 
     def reset_period(self) -> None:

@@ -159,6 +159,7 @@ class Node:
         self.loop.resume_from(resume_file.read(self.state_file))
         self._regime_sent = self.machine.regime
         streams = settings.streams
+        self._answered_per_drain = streams.catch_up_samples + 1
         self._stream_rates = {MSG_ATTITUDE: streams.attitude_hz,
                               MSG_RC_CHANNELS: streams.rc_channels_hz,
                               MSG_SERVO_OUTPUT_RAW: streams.servo_output_hz}
@@ -267,9 +268,11 @@ class Node:
                 conn.close()
 
     def _drain(self, conn: Any, readable: bool = False) -> None:
-        """Everything queued on a link, in order; of several queued ATTITUDE samples
-        only the newest is answered (the node fell behind: an old sample's frame would only
-        add latency), the others are counted as missed. `readable`: select said so."""
+        """Everything queued on a link, in order. Queued ATTITUDE samples each get their
+        own frame, in order (the contract's frame per sample; the law integrates each), up
+        to the newest `streams.catch_up_samples` + 1: after a longer stall each older
+        sample's frame would only delay the newest one's, so those feed the angle tracker
+        and are counted as skipped. `readable`: select said so."""
         tlog = self._tlog if conn is self.ap else None
         try:
             # bounded: periodic work must still run under a flood
@@ -277,19 +280,22 @@ class Node:
         except Exception as exc:
             self._garbage(f"receive error: {exc!r}")
             return
-        newest = -1
+        answer_from = -1  # the oldest queued ATTITUDE that gets a frame
         if conn is self.ap:
+            left = self._answered_per_drain
             for i in range(len(batch) - 1, -1, -1):
                 if batch[i].get_type() == "ATTITUDE":
-                    newest = i
-                    break
+                    answer_from = i
+                    left -= 1
+                    if left == 0:
+                        break
         stamp = _TLOG_STAMP(int(time.time() * 1e6)) if tlog is not None else b""
         for i, msg in enumerate(batch):
             try:
                 mtype = msg.get_type()
                 if tlog is not None and mtype != "BAD_DATA":
                     tlog.write(stamp + msg.get_msgbuf())
-                if mtype == "ATTITUDE" and i != newest and conn is self.ap:
+                if mtype == "ATTITUDE" and i < answer_from and conn is self.ap:
                     self.stats.skipped += 1
                     self._track_only(msg)
                     continue

@@ -88,6 +88,11 @@ class StreamSettings:
                            doc="s wall: a requested stream silent this long is re-requested")
     stale_ms: float = field(default=50.0, check=in_range(5.0, 1000.0),
                             doc="ms wall: no attitude this long -> stale, reported")
+    catch_up_samples: int = field(default=4, check=in_range(0, 100),
+                                  doc="queued ATTITUDE samples older than the newest that "
+                                      "still get their own frame, in order, after a late "
+                                      "wake-up (the contract: a frame per sample); older "
+                                      "ones only feed the angle tracker (LNK_SKIP)")
 
 
 @dataclass(frozen=True)
