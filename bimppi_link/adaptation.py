@@ -63,13 +63,27 @@ def _or(value: float | None, default: float) -> float:
     return default if value is None else value
 
 
-def make_adaptive(cfg: Config) -> AdaptiveIntegralSdreController:
-    """The adaptive controller of `cfg`: the configured law as fallback, adaptive.* weights
-    while the gravity is compensated."""
+def fallback_law(cfg: Config) -> Config:
+    """`cfg` with the adaptive controller's fallback law as its controller: the integral
+    SDRE with adaptive.fallback_* weights (null: the configured law's), no feed-forward. It
+    flies while the gravity is not trusted; `bimppi sim robust --fallback` checks it."""
     ctl, a = cfg.controller, cfg.adaptive
+    sdre = dataclasses.replace(ctl.sdre, q11=_or(a.fallback_q11, ctl.sdre.q11),
+                               q22=_or(a.fallback_q22, ctl.sdre.q22),
+                               r=_or(a.fallback_r, ctl.sdre.r))
+    return dataclasses.replace(cfg, controller=dataclasses.replace(
+        ctl, kind="integral_sdre", sdre=sdre, gravity_feedforward=False,
+        integral_gain=_or(a.fallback_integral_gain, ctl.integral_gain)))
+
+
+def make_adaptive(cfg: Config) -> AdaptiveIntegralSdreController:
+    """The adaptive controller of `cfg`: its fallback law (fallback_law) while the gravity
+    is not trusted, adaptive.* weights while it is compensated."""
+    ctl, a = cfg.controller, cfg.adaptive
+    fb = fallback_law(cfg).controller
     return AdaptiveIntegralSdreController(
-        PipeRotation.from_vehicle(cfg.vehicle), ctl.sdre.q11, ctl.sdre.q22, ctl.sdre.r,
-        ctl.integral_gain,
+        PipeRotation.from_vehicle(cfg.vehicle), fb.sdre.q11, fb.sdre.q22, fb.sdre.r,
+        fb.integral_gain,
         push_n=cfg.inspection.contact_margin * cfg.vehicle.weight_n,
         weight_n=cfg.vehicle.weight_n, friction_compensation=a.friction_compensation,
         gravity_compensation=a.gravity_compensation,

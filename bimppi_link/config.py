@@ -186,6 +186,16 @@ class AdaptiveConfig:
     r: float | None = field(None, check=in_range(1e-6, 1e6), doc="(null: controller.sdre's)")
     integral_gain: float | None = field(None, check=in_range(0.0, 100.0),
                                         doc="N m / (rad s) (null: controller.integral_gain)")
+    fallback_q11: float | None = field(None, check=in_range(1e-6, 1e6),
+                                       doc="q11 of the law flown while the gravity is not "
+                                           "trusted, the fallback (null: controller.sdre's)")
+    fallback_q22: float | None = field(None, check=in_range(1e-6, 1e6),
+                                       doc="(null: controller.sdre's)")
+    fallback_r: float | None = field(None, check=in_range(1e-6, 1e6),
+                                     doc="(null: controller.sdre's)")
+    fallback_integral_gain: float | None = field(None, check=in_range(0.0, 100.0),
+                                                 doc="N m / (rad s) (null: "
+                                                     "controller.integral_gain)")
 
 
 @dataclass(frozen=True)

@@ -11,14 +11,14 @@ and the gains are those of the residual double integrator (as sdre.py does
 for the configured model), with their own weights tuned for that structure.
 
 Fallback: the gravity compensation runs only while the estimator trusts the gravity terms;
-otherwise the law is the configured fixed one (configured weights, no gravity feed-forward,
-gains on the configured model), because a feed-forward from a wrong model is a disturbance
-and its weights are softer. At a switch to the compensated law the integrator starts from
-0 (the trusted model carries the load); back to the configured law it is re-set so that
-the law carries the load the compensated one did (_hand_over). Other untrusted parameters
-are the configured ones (Estimate.used), so with no estimate this is
-IntegralSdreController with the configured weights, plus the configured friction (0 by
-default).
+otherwise the law is the fallback one (the constructor's weights: adaptation.fallback_law,
+by default the configured law's; no gravity feed-forward, gains on the configured model),
+because a feed-forward from a wrong model is a disturbance and its weights are softer. At a
+switch to the compensated law the integrator starts from 0 (the trusted model carries the
+load); back to the fallback law it is re-set so that the law carries the load the
+compensated one did (_hand_over). Other untrusted parameters are the configured ones
+(Estimate.used), so with no estimate this is IntegralSdreController with the fallback
+weights, plus the configured friction (0 by default).
 
 Against the gear's static friction, with `stiction_integrator` (docs/tuning.md, "The
 breakaway"): the integrator holds while the gear is stuck ahead of the reference

@@ -1,8 +1,9 @@
 # The tuned vehicle with the adaptive controller of issue 14 (identify.py, control/adaptive.py):
 #   bimppi sim adaptive     (fixed vs adaptive, nominal and perturbed vehicle, side by side)
-# While the estimator does not trust its gravity estimate the law is tuned.yaml's fixed one;
-# once it does, the estimated gravity is cancelled and the gains below (found by
-# `bimppi sim tune` with gravity feed-forward: docs/tuning.md) are used.
+# While the estimator does not trust its gravity estimate the law is the fallback below (the
+# integral SDRE on the configured model, damped for the load it does not know yet); once it
+# does, the estimated gravity is cancelled and the gains below (found by `bimppi sim tune`
+# with gravity feed-forward: docs/tuning.md) are used.
 extends: tuned
 
 adaptive:
@@ -21,3 +22,11 @@ adaptive:
   q22: 0.4064
   r: 1.0
   integral_gain: 1.249         # N m / (rad s)
+  # The fallback law, flown until the gravity is trusted (and whenever trust is lost): the
+  # tuned weights (q11 0.15, q22 0.50) ring with the gear's stick-slip and leave 151 of the
+  # robustness box's 3888 loops unstable; with more rate weight every loop of the box is
+  # stable (`bimppi sim robust --config adaptive --fallback`; docs/tuning.md, "The law
+  # before the trust").
+  fallback_q11: 0.5206
+  fallback_q22: 1.0
+  fallback_integral_gain: 18.51  # N m / (rad s): the tuned K_I

@@ -17,6 +17,9 @@ def register(ssub: argparse._SubParsersAction) -> None:
     rob = ssub.add_parser("robust", help="issue 14: worst margins and tracking over the "
                                          "angles and a stated uncertainty")
     rob.add_argument("--config", help="controller configuration (default: the paper's)")
+    rob.add_argument("--fallback", action="store_true",
+                     help="check the adaptive controller's fallback law (adaptive.fallback_*"
+                          ", flown while the gravity is not trusted) instead of controller.*")
     rob.add_argument("--no-sim", action="store_true", help="margins only (no perimeter runs)")
     rob.add_argument("--seed", type=int, default=0)
     rob.add_argument("--json", action="store_true")
@@ -30,6 +33,10 @@ def _fmt(v: float) -> str:
 
 def run_robust(args: argparse.Namespace) -> int:
     cfg = config_mod.load(args.config)
+    if args.fallback:
+        from ..adaptation import fallback_law
+
+        cfg = fallback_law(cfg)
     unc = Uncertainty()
     margins = margins_over(cfg, unc)
     tracking = None if args.no_sim else tracking_over(cfg, unc, args.seed)
@@ -39,7 +46,10 @@ def run_robust(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         c = cfg.controller
-        print(f"controller {c.kind}, gravity feed-forward {c.gravity_feedforward}")
+        print(f"controller {c.kind}" + (" (the adaptive controller's fallback law)"
+                                         if args.fallback else "")
+              + f", weights q11 {c.sdre.q11:g} q22 {c.sdre.q22:g} r {c.sdre.r:g} K_I "
+              f"{c.integral_gain:g}, gravity feed-forward {c.gravity_feedforward}")
         print(f"uncertainty: {unc.describe()}")
         print(f"margins over {margins['points']} linearised loops "
               f"({margins['unstable']} unstable):")
