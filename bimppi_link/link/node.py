@@ -75,7 +75,7 @@ from ..protocol import (
     TEXT_STREAM_LOST,
     CompanionValue,
 )
-from . import mav, resume_file, signing
+from . import catch_up, mav, resume_file, signing
 from .command_gate import CommandGate, addressed_to_us, command_name
 from .disk_writer import DiskWriter
 from .hot_codec import FrameEncoder
@@ -159,7 +159,8 @@ class Node:
         self.loop.resume_from(resume_file.read(self.state_file))
         self._regime_sent = self.machine.regime
         streams = settings.streams
-        self._answered_per_drain = streams.catch_up_samples + 1
+        self._period_us = 1e6 / streams.attitude_hz
+        self._compute_avg_us = 0.0  # the inspection loop's time a sample, lately (catch_up)
         self._stream_rates = {MSG_ATTITUDE: streams.attitude_hz,
                               MSG_RC_CHANNELS: streams.rc_channels_hz,
                               MSG_SERVO_OUTPUT_RAW: streams.servo_output_hz}
@@ -269,10 +270,10 @@ class Node:
 
     def _drain(self, conn: Any, readable: bool = False) -> None:
         """Everything queued on a link, in order. Queued ATTITUDE samples each get their
-        own frame, in order (the contract's frame per sample; the law integrates each), up
-        to the newest `streams.catch_up_samples` + 1: after a longer stall each older
-        sample's frame would only delay the newest one's, so those feed the angle tracker
-        and are counted as skipped. `readable`: select said so."""
+        own frame, in order (the contract's frame per sample; the law integrates each), as
+        many older than the newest as catch_up.older_to_answer allows: beyond that each
+        older frame would only delay the newest one's, so those samples feed the angle
+        tracker and are counted as skipped. `readable`: select said so."""
         tlog = self._tlog if conn is self.ap else None
         try:
             # bounded: periodic work must still run under a flood
@@ -282,13 +283,13 @@ class Node:
             return
         answer_from = -1  # the oldest queued ATTITUDE that gets a frame
         if conn is self.ap:
-            left = self._answered_per_drain
-            for i in range(len(batch) - 1, -1, -1):
-                if batch[i].get_type() == "ATTITUDE":
-                    answer_from = i
-                    left -= 1
-                    if left == 0:
-                        break
+            queued = [i for i, m in enumerate(batch) if m.get_type() == "ATTITUDE"]
+            if queued:
+                streams = self.settings.streams
+                older = catch_up.older_to_answer(
+                    len(queued) - 1, streams.catch_up_samples, streams.catch_up_budget,
+                    self._period_us, self._compute_avg_us)
+                answer_from = queued[-1 - older]
         stamp = _TLOG_STAMP(int(time.time() * 1e6)) if tlog is not None else b""
         for i, msg in enumerate(batch):
             try:
@@ -472,6 +473,7 @@ class Node:
         step = self.loop.attitude(AttitudeSample(msg.time_boot_ms, msg.roll, msg.rollspeed,
                                                  time.monotonic_ns() // 1000))
         compute_us = (time.perf_counter() - c0) * 1e6
+        self._compute_avg_us = catch_up.averaged(self._compute_avg_us, compute_us)
         if step.frame is not None:
             with self._doing("frame send"):
                 self._send_frame(step.frame)

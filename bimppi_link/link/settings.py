@@ -92,7 +92,13 @@ class StreamSettings:
                                   doc="queued ATTITUDE samples older than the newest that "
                                       "still get their own frame, in order, after a late "
                                       "wake-up (the contract: a frame per sample); older "
-                                      "ones only feed the angle tracker (LNK_SKIP)")
+                                      "ones only feed the angle tracker, counted as "
+                                      "skipped")
+    catch_up_budget: float = field(default=0.25, check=in_range(0.0, 1000.0),
+                                   doc="share of one sample period those older samples' "
+                                       "compute may take at the compute time measured "
+                                       "lately (a node short of CPU answers only the "
+                                       "newest)")
 
 
 @dataclass(frozen=True)

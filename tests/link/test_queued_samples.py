@@ -1,6 +1,7 @@
 """Samples that queue up while the node is late (a late wake-up, a bunched send): each gets
 its own frame, in order, as the contract asks (a frame for each ATTITUDE sample), up to
-`streams.catch_up_samples` older than the newest. A real node on real loopback sockets,
+`streams.catch_up_samples` older than the newest and as many as fit in
+`streams.catch_up_budget` of a sample period. A real node on real loopback sockets,
 driven one loop round at a time, so what is queued is known exactly.
 
 Issue 16 finding: at 400 Hz the companion skipped 34 of 23,996 samples in 60 s (the echo
@@ -39,9 +40,14 @@ def _streaming(tmp: Path, overrides: dict[str, object] | None = None) -> Any:
     return bench
 
 
+# The compute-time budget never binds here, so what is answered does not depend on the
+# host's speed (the budget's own tests are below and in tests/unit/test_catch_up.py).
+UNBOUNDED = {"streams.catch_up_budget": 1000.0}
+
+
 @pytest.fixture
 def late_node(tmp_path: Path) -> Iterator[Any]:
-    bench = _streaming(tmp_path)
+    bench = _streaming(tmp_path, UNBOUNDED)
     yield bench
     bench.close()
 
@@ -88,19 +94,25 @@ def test_after_a_longer_stall_only_the_newest_samples_are_answered(late_node: An
     assert late_node.node.stats.missed_total == missed
 
 
-def test_catch_up_zero_answers_only_the_newest(tmp_path: Path) -> None:
-    bench = _streaming(tmp_path, {"streams.catch_up_samples": 0})
+@pytest.mark.parametrize("overrides", [{**UNBOUNDED, "streams.catch_up_samples": 0},
+                                       {"streams.catch_up_budget": 0.0}],
+                         ids=["no catch-up", "no time for it"])
+def test_without_catch_up_only_the_newest_is_answered(tmp_path: Path,
+                                                      overrides: dict[str, object]) -> None:
+    bench = _streaming(tmp_path, overrides)
     try:
+        skipped = bench.node.stats.skipped
         rolls, frames = _queued_then_one_round(bench, 3)
         assert [f.controls[5] for f in frames] == pytest.approx(rolls[2:], abs=1e-7)
-        assert bench.node.stats.skipped == 2
+        assert bench.node.stats.skipped == skipped + 2
     finally:
         bench.close()
 
 
 def test_a_catch_up_beyond_its_range_is_refused_by_name() -> None:
     url = {"link.autopilot_url": "udpin:127.0.0.1:14550"}
-    assert settings.load(None, url).streams.catch_up_samples == 4
+    streams = settings.load(None, url).streams
+    assert (streams.catch_up_samples, streams.catch_up_budget) == (4, 0.25)
     with pytest.raises(Exception, match="catch_up_samples") as err:
         settings.load(None, {**url, "streams.catch_up_samples": -1})
     assert "-1" in str(err.value)
