@@ -31,7 +31,7 @@ def _refused(gcs: GroundStation, guard: str, command: int, *params: float) -> No
 
 def _refusal_paths(s: Session, can_arm: bool) -> None:
     gcs = s.gcs
-    assert s.wait_node_up()
+    assert s.wait_node_up(), s.node.tail()
     assert gcs.wait(lambda x: x.named.get("LNK_RATE", 0) > 10, s.wall(5)), \
         "no attitude stream reached the companion"
     _refused(gcs, "state", MAV_CMD_PLAN_START, 0, 6, 1)  # plans run in I only
@@ -54,7 +54,7 @@ def _refusal_paths(s: Session, can_arm: bool) -> None:
     # Busy while the push ramps (1 s simulated).
     result, _ = gcs.command("node", MAV_CMD_PLAN_START, 0, 6, 1)
     assert result in (MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_DENIED)
-    assert gcs.wait(lambda x: x.node_regime == 2, 5)
+    assert gcs.wait(lambda x: x.node_regime == 2, s.wall(5)), "the status never said I"
     # Past the arming delay and the ramp: wait for the companion to say so, not a fixed time.
     assert gcs.wait_text("node", "contact push reached", s.wall(10)), s.node.tail()
     # No scripted pilot: the throttle stick is down, HOLD would drop the vehicle.
@@ -65,7 +65,7 @@ def _refusal_paths(s: Session, can_arm: bool) -> None:
     _refused(gcs, "end", MAV_CMD_DO_SET_MODE, 1, 1)  # R is left at the bottom only
     result, why = s.request_regime(Regime.N, timeout=s.wall(10))
     assert result == MAV_RESULT_ACCEPTED, why
-    assert s.wait_regime(Regime.N, s.wall(5))
+    assert s.wait_regime(Regime.N, s.wall(5)), s.node.tail()
 
 
 def test_refusals_on_the_sitl(session_factory) -> None:  # type: ignore[no-untyped-def]
