@@ -132,10 +132,11 @@ class Adaptation:
             if self.breakaway is not None:
                 self._breakaway(phi, out.torque, push, dt)
         self.estimate = self.estimator.estimate()
-        if self._until_free and self.controller.reference_rate != 0.0 \
-                and not self.controller.gear_stuck:
-            self._until_free = False  # broken free: the learned law from here
-        self.controller.set_model(self._flown(self.estimate))
+        broke_free = self._until_free and self.controller.reference_rate != 0.0 \
+            and not self.controller.gear_stuck
+        if broke_free:
+            self._until_free = False  # the learned law from here, with the whole load
+        self.controller.set_model(self._flown(self.estimate), broke_free=broke_free)
         if self.predictor is not None and self.controller.friction_compensation \
                 and not out.fault:
             self._hand_predictor(self.predictor, phi, push)

@@ -82,8 +82,9 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         self._weights = {False: (q11, q22, r, integral_gain),
                          True: compensated_weights or (q11, q22, r, integral_gain)}
         # After the law or its feed-forward changed (_hand_over): the old law's load (N m, its
-        # torque at zero error) and whether the trusted model takes it over at the next step.
-        self._handover: tuple[float, bool] | None = None
+        # torque at zero error), whether the trusted model takes it over at the next step,
+        # and whether within MODEL_HANDOVER_NM of the old load.
+        self._handover: tuple[float, bool, bool] | None = None
         self.model = PlantParameters(plant.inertia, plant.gravity_moment, 0.0, 0.0, 0.0)
         self._ref_rate = 0.0
         self.last_compensation = 0.0  # N m, logged
@@ -95,8 +96,10 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         self.gear_stuck = False
         self._was_at_rest = True  # the reference's rate was 0 at the last step
 
-    def set_model(self, model: PlantParameters | Estimate) -> None:
+    def set_model(self, model: PlantParameters | Estimate, broke_free: bool = False) -> None:
         """Fly with these parameters from the next sample (an Estimate: its `used` ones).
+        `broke_free`: the gear has just broken free of static friction, so a switch to the
+        compensated law now hands the model the whole load (_hand_over).
 
         Non-finite or non-positive inertia/gravity are ignored (the previous model stays)."""
         if isinstance(model, Estimate):
@@ -118,7 +121,7 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             self.model = model
         self.plant = PipeRotation(model.inertia, model.gravity_moment, self.nominal.gravity_sign)
         if compensate != self.gravity_compensation:
-            self._hand_over(to_model=compensate)
+            self._hand_over(to_model=compensate, bounded=not broke_free)
             self.gravity_compensation = compensate
             self.q11, self.q22, self.r, self.integral_gain = self._weights[compensate]
 
@@ -150,13 +153,17 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
         (feed-forward - K_I x integral)."""
         return self.last_compensation - self.integral_gain * self.integral
 
-    def _hand_over(self, to_model: bool) -> None:
+    def _hand_over(self, to_model: bool, bounded: bool = True) -> None:
         """The law or its feed-forward changes under a running integrator. At the next step
         the integrator is re-set so that the law carries the load the old one carried
         (load_nm) and its own proportional and rate terms act on the errors; `to_model`
         (the gravity just trusted): the trusted model carries the load, the integrator
         starts from 0, unless the model's load is further than MODEL_HANDOVER_NM from the
-        old law's: then the integrator keeps the excess.
+        old law's: then the integrator keeps the excess. Not `bounded` (the gear has just
+        broken free, a warm entry's first breakaway): the old law's load held the static
+        friction, which has just let go, so the model's load replaces it whole; bounded,
+        the excess threw the gear 3-5 deg ahead at the breakaway of warm plans on the
+        perturbed SITL vehicle.
 
         Why not continue the whole torque: it holds the rate term of the moment, and the
         configured law's integrator, which carries the gravity, swings with the stick-slip.
@@ -170,7 +177,8 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
             load = self.load_nm
         else:  # changed twice before a step: the load is the one the last step flew with
             load, to_model = self._handover[0], to_model or self._handover[1]
-        self._handover = (load, to_model)
+            bounded = bounded and self._handover[2]
+        self._handover = (load, to_model, bounded)
 
     def reset(self, phi: float, phi_dot: float, phi_ref: float, phi_ref_dot: float = 0.0,
               torque: float = 0.0) -> None:
@@ -220,9 +228,11 @@ class AdaptiveIntegralSdreController(IntegralSdreController):
                        -self.plant.gravity_sign * self.model.gravity_moment
                        * math.sin(phi + self.model.com_offset_rad))
         if self._handover is not None:
-            (load, to_model), self._handover = self._handover, None
+            (load, to_model, bounded), self._handover = self._handover, None
             ff, ki = self.last_compensation, self.integral_gain
-            if to_model:  # the model's load, within MODEL_HANDOVER_NM of the old law's
+            if to_model and not bounded:  # the model's load whole
+                load = ff
+            elif to_model:  # the model's load, within MODEL_HANDOVER_NM of the old law's
                 load = min(max(ff, load - MODEL_HANDOVER_NM), load + MODEL_HANDOVER_NM)
             self.integral = 0.0 if ki <= 0.0 else self._clip_integral((ff - load) / ki, ki)
         held = self.integral

@@ -188,6 +188,21 @@ def test_a_model_far_from_the_configured_load_steps_the_torque_by_the_bound_only
     assert at_zero_error == pytest.approx(old + toward_model, abs=1e-12)
 
 
+def test_when_the_gear_has_just_broken_free_the_model_takes_the_whole_load():
+    # A warm entry's first breakaway (Adaptation.entered_i): the configured law's
+    # integrator held the static friction, which has just let go. Bounded by
+    # MODEL_HANDOVER_NM, the excess threw the gear 3-5 deg ahead on the perturbed SITL.
+    _, adaptive = _pair()
+    phi = 0.5
+    old = _configured_load_after_a_run(adaptive, phi)
+    adaptive.set_model(PlantParameters(0.04, 1.5, 0.0, 0.0, 0.0), broke_free=True)
+    model_load = adaptive.feedforward(phi)
+    assert abs(model_load - old) > 3 * MODEL_HANDOVER_NM
+    at_zero_error = adaptive.step(phi, 0.1, phi, 0.1, DT, 2.5)
+    assert adaptive.integral == 0.0
+    assert at_zero_error == pytest.approx(model_load, abs=1e-12)
+
+
 def test_back_to_the_configured_law_the_load_is_carried_not_the_slip():
     # Trust lost in the middle of a slip: the configured law takes over the load the
     # compensated one carried (its torque at zero error), not the slip's rate term.
