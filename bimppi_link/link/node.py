@@ -159,6 +159,7 @@ class Node:
         self.loop.resume_from(resume_file.read(self.state_file))
         self._regime_sent = self.machine.regime
         streams = settings.streams
+        self._catch_up, self._catch_up_budget = streams.catch_up_samples, streams.catch_up_budget
         self._period_us = 1e6 / streams.attitude_hz
         self._compute_avg_us = 0.0  # the inspection loop's time a sample, lately (catch_up)
         self._stream_rates = {MSG_ATTITUDE: streams.attitude_hz,
@@ -283,13 +284,16 @@ class Node:
             return
         answer_from = -1  # the oldest queued ATTITUDE that gets a frame
         if conn is self.ap:
-            queued = [i for i, m in enumerate(batch) if m.get_type() == "ATTITUDE"]
-            if queued:
-                streams = self.settings.streams
-                older = catch_up.older_to_answer(
-                    len(queued) - 1, streams.catch_up_samples, streams.catch_up_budget,
-                    self._period_us, self._compute_avg_us)
-                answer_from = queued[-1 - older]
+            # The newest and as many older as may be answered: fewer queued, all of them.
+            left = 1 + catch_up.older_to_answer(self._catch_up, self._catch_up,
+                                                self._catch_up_budget, self._period_us,
+                                                self._compute_avg_us)
+            for i in range(len(batch) - 1, -1, -1):
+                if batch[i].get_type() == "ATTITUDE":
+                    answer_from = i
+                    left -= 1
+                    if left == 0:
+                        break
         stamp = _TLOG_STAMP(int(time.time() * 1e6)) if tlog is not None else b""
         for i, msg in enumerate(batch):
             try:
