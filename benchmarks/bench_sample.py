@@ -93,6 +93,14 @@ class Bench:
             self._send(self.mav.actuator_control_target_encode(
                 0, int(EchoState.NOT_INSPECTING), [0.0] * 7 + [AUTOPILOT_CONTRACT_VERSION]))
 
+    def settle(self) -> None:
+        """Into I and streaming, the ramp-in done and the delay estimate settled."""
+        self.heartbeat()
+        for i in range(SETTLE_SAMPLES):
+            if i % 400 == 0:
+                self.heartbeat()
+            self.sample()
+
     def send_attitude(self) -> float:
         """The next ATTITUDE sample to the node, not yet handled: its roll, rad."""
         self.boot_ms += PERIOD_MS
@@ -141,11 +149,7 @@ def measure(samples: int, repeat: int, delay_ms: float, profile: bool = False
     with tempfile.TemporaryDirectory(prefix="bimppi-bench-sample-") as tmp:
         bench = Bench(tmp, delay_ms)
         try:
-            bench.heartbeat()
-            for i in range(SETTLE_SAMPLES):
-                if i % 400 == 0:
-                    bench.heartbeat()
-                bench.sample()
+            bench.settle()
             node = bench.node
             if node.machine.state is not State.I:
                 return {"error": f"the node is in {node.machine.state.value}, not I"}

@@ -16,26 +16,16 @@ from typing import Any
 
 import bench_scripts
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bimppi_link.link import settings
 from bimppi_link.modes import State
 
 
-class _Discard:
-    def write(self, _buf: bytes) -> None:
-        pass
-
-
 def _streaming(tmp: Path, overrides: dict[str, object] | None = None) -> Any:
     """A node in I answering one sample a loop round, as bench_sample.py drives it."""
-    sample = bench_scripts.load("bench_sample")
-    bench = sample.Bench(str(tmp), delay_ms=10.0, overrides=overrides)
-    bench.heartbeat()
-    for i in range(sample.SETTLE_SAMPLES):
-        if i % 400 == 0:
-            bench.heartbeat()
-        bench.sample()
+    bench = bench_scripts.load("bench_sample").Bench(str(tmp), delay_ms=10.0,
+                                                     overrides=overrides)
+    bench.settle()
     assert bench.node.machine.state is State.I
     return bench
 
@@ -56,15 +46,13 @@ def _queued_then_one_round(bench: Any, n: int) -> tuple[list[float], list[Any]]:
     """`n` samples queued at once, then one loop round: their rolls, the frames it sent."""
     rolls = [bench.send_attitude() for _ in range(n)]
     bench.node.poll_once(0.1)
-    parser = mavlink2.MAVLink(_Discard(), 1, 1)
-    parser.robust_parsing = True
     frames: list[Any] = []
     while True:
         try:
             data = bench.peer.recv(65535)
         except BlockingIOError:
             break
-        frames += [m for m in parser.parse_buffer(data) or []
+        frames += [m for m in bench.parser.parse_buffer(data) or []
                    if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET"]
     return rolls, frames
 
