@@ -5,12 +5,22 @@ CPU clock. A figure to compare two versions of the per-sample path on a loaded m
 where e2e.py's run-to-run spread hides a few microseconds. Figures only, never asserts.
 
     python benchmarks/bench_sample.py [--samples N] [--repeat R] [--delay-ms D] [--profile]
+                                      [--parts]
 
 The peer is a raw socket in this process, not timed: a HEARTBEAT with the autopilot armed
 in INSPECT (the node adopts it and streams, as after a companion restart), then ATTITUDE
 samples 2.5 ms apart in autopilot time (not paced: the node answers each before the next
 is sent), and every 10th frame echoed as applied `--delay-ms` later (the delay estimator
 and the predictor run as in flight). The GCS link is open and silent.
+
+`--parts` puts the per-sample path beside the bare echo (benchmarks/echo.py's loop body:
+pymavlink's recv_match and set_actuator_control_target_send on the same kind of socket,
+same peer), in rounds interleaved in one process: the whole companion; the companion with
+its tracking core (predictor, controller, mixer, PWM map) replaced by the output it gave
+first ("without the control law"); and with the whole inspection loop replaced by the step
+it gave first ("the node alone": receive, decode, dispatch, encode, send, log, periodic
+work). The stand-ins are measurement only: they show where the companion's time goes
+against the echo's.
 """
 
 from __future__ import annotations
@@ -29,8 +39,10 @@ from typing import Any
 
 from bimppi_link.processes import free_udp_port
 
-os.environ.setdefault("MAVLINK20", "1")
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink's first import (echo's too)
 
+from echo import CONTROLS as ECHO_CONTROLS
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from bimppi_link import config
@@ -39,7 +51,10 @@ from bimppi_link.link.hot_codec import FrameEncoder
 from bimppi_link.link.node import Node
 from bimppi_link.modes import State
 from bimppi_link.protocol import (
+    ACTUATOR_GROUP,
+    AUTOPILOT_COMPID,
     AUTOPILOT_CONTRACT_VERSION,
+    COMPANION_COMPID,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
     CopterMode,
@@ -144,6 +159,106 @@ class Bench:
         self.peer.close()
 
 
+class EchoBench:
+    """benchmarks/echo.py's loop body in this process: receive an ATTITUDE through
+    pymavlink, answer it with a fixed frame. The same peer pattern as Bench's samples."""
+
+    def __init__(self) -> None:
+        port = free_udp_port()
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1,
+                                               source_component=COMPANION_COMPID)
+        self.peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.peer.bind(("127.0.0.1", 0))
+        self.peer.setblocking(False)
+        self.to_echo = ("127.0.0.1", port)
+        self.mav = mavlink2.MAVLink(_Discard(), 1, 1)
+        self.boot_ms = 10_000.0
+        self.frames = 0
+        # pymavlink's udpin link learns where to answer from what it hears first.
+        self.peer.sendto(bytes(self.mav.heartbeat_encode(2, 3, 0, 0, 4).pack(self.mav)),
+                         self.to_echo)
+        self.conn.recv_match(blocking=True, timeout=1.0)
+
+    def sample(self) -> float:
+        self.boot_ms += PERIOD_MS
+        t = self.boot_ms
+        self.peer.sendto(bytes(self.mav.attitude_encode(
+            int(t), 0.02 * math.sin(t / 700.0), 0.0, 0.0, 0.0, 0.0, 0.0).pack(self.mav)),
+            self.to_echo)
+        c0 = time.thread_time()
+        if self.conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.2) is not None:
+            self.conn.mav.set_actuator_control_target_send(
+                time.monotonic_ns() // 1000, ACTUATOR_GROUP, 1, AUTOPILOT_COMPID,
+                ECHO_CONTROLS)
+        cpu = time.thread_time() - c0
+        while True:
+            try:
+                self.peer.recv(65535)
+            except BlockingIOError:
+                break
+            self.frames += 1
+        return cpu
+
+    def close(self) -> None:
+        self.conn.close()
+        self.peer.close()
+
+
+def _first_answer_kept(obj: Any, name: str) -> None:
+    """Replace the method `name` of `obj` by the answer its first call gives (a stand-in
+    for measuring the rest of the path without it)."""
+    real = getattr(obj, name)
+    kept: list[Any] = []
+
+    def replay(*args: Any, **kwargs: Any) -> Any:
+        if not kept:
+            kept.append(real(*args, **kwargs))
+        return kept[0]
+
+    setattr(obj, name, replay)
+
+
+PARTS = ("companion", "without the control law", "the node alone", "echo")
+
+
+def measure_parts(samples: int, repeat: int, delay_ms: float) -> dict[str, Any]:
+    """CPU per sample (p50 of each round, us) of each of PARTS, rounds interleaved. A
+    node waits while the others run: its stale limit is set to the longest allowed, and
+    the rounds kept short, so that the waits are not reported as a stale attitude (a
+    path that is not the one measured)."""
+    with tempfile.TemporaryDirectory(prefix="bimppi-bench-parts-") as tmp:
+        benches: dict[str, Any] = {}
+        try:
+            for part in PARTS[:3]:
+                bench = benches[part] = Bench(os.path.join(tmp, str(len(benches))), delay_ms,
+                                              {"streams.stale_ms": 1000.0})
+                bench.settle()
+                if bench.node.machine.state is not State.I:
+                    return {"error": f"the node is in {bench.node.machine.state.value}"}
+            _first_answer_kept(benches[PARTS[1]].node.loop.core, "step")
+            _first_answer_kept(benches[PARTS[2]].node.loop, "attitude")
+            benches[PARTS[3]] = EchoBench()
+            p50: dict[str, list[float]] = {part: [] for part in PARTS}
+            frames0 = {part: b.frames for part, b in benches.items()}
+            for _ in range(repeat):
+                for part, bench in benches.items():
+                    cpu = []
+                    for i in range(samples):
+                        if i % 400 == 0 and part != PARTS[3]:
+                            bench.heartbeat()
+                        cpu.append(bench.sample())
+                    p50[part].append(1e6 * statistics.median(cpu))
+            for part in PARTS:
+                answered = benches[part].frames - frames0[part]
+                if answered != samples * repeat:
+                    return {"error": f"{part}: {answered} frames for {samples * repeat} "
+                                     "samples: not the answering path"}
+            return {"samples": samples * repeat, "p50_us": p50}
+        finally:
+            for bench in benches.values():
+                bench.close()
+
+
 def measure(samples: int, repeat: int, delay_ms: float, profile: bool = False
             ) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="bimppi-bench-sample-") as tmp:
@@ -186,7 +301,13 @@ def main() -> None:
     p.add_argument("--delay-ms", type=float, default=10.0, help="the echo's loop delay")
     p.add_argument("--profile", action="store_true", help="cProfile the timed rounds "
                    "(the profiler's overhead inflates the figures)")
+    p.add_argument("--parts", action="store_true", help="the companion, without its control "
+                   "law, and without its inspection loop, beside the bare echo")
     args = p.parse_args()
+    if args.parts:  # short rounds, many of them (measure_parts)
+        _print_parts(measure_parts(min(args.samples, 250), max(args.repeat, 24),
+                                   args.delay_ms))
+        return
     r = measure(args.samples, args.repeat, args.delay_ms, args.profile)
     if "error" in r:
         raise SystemExit(r["error"])
@@ -196,6 +317,19 @@ def main() -> None:
           + " us; p50 " + " ".join(f"{v:.1f}" for v in r["p50_us"]) + " us")
     if args.profile:
         pstats.Stats(r["profile"]).sort_stats("tottime").print_stats(30)
+
+
+def _print_parts(r: dict[str, Any]) -> None:
+    if "error" in r:
+        raise SystemExit(r["error"])
+    p50 = r["p50_us"]
+    echo = statistics.median(p50["echo"])
+    print(f"CPU per sample, p50 of each of {len(p50['echo'])} interleaved rounds "
+          f"({r['samples']} samples each part):")
+    for part in PARTS:
+        mid = statistics.median(p50[part])
+        print(f"  {part:24s} {mid:6.1f} us [{min(p50[part]):.1f}, {max(p50[part]):.1f}]"
+              f"  {mid / echo:4.2f}x the echo")
 
 
 if __name__ == "__main__":
