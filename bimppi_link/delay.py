@@ -345,7 +345,9 @@ class DelayPredictor:
         t0 = start
         # One RK4 step per recorded interval, written out here: this runs ~10-40 times per
         # sample (the horizon over 2.5 ms samples), and a call to _integrate per interval
-        # cost more than its arithmetic. The same operations in the same order as there.
+        # cost more than its arithmetic. The same operations in the same order as there
+        # (a test holds it to the bit); what only changes with the torque or the interval's
+        # length is computed when that changes, not per step.
         plant = self.plant
         inertia = plant.inertia
         b = plant.gravity_sign * plant.gravity_moment / inertia
@@ -353,6 +355,9 @@ class DelayPredictor:
         sin = math.sin
         off = self.com_offset_rad
         kinetic = self.kinetic and (self.coulomb_nm > 0.0 or self.viscous_nm_s_rad > 0.0)
+        holds = self.coulomb_nm > 0.0
+        a = tau / inertia
+        h_was = half = sixth = -1.0
         for k in range(n_in + 1):
             if k < n_in:
                 j = (i0 + k) % cap
@@ -365,25 +370,27 @@ class DelayPredictor:
                 h = t1 - t0
                 if kinetic:  # hold and braking (_integrate_with_kinetic_friction)
                     p, w = self._integrate_with_kinetic_friction(p, w, tau, h)
-                elif self.coulomb_nm > 0.0:  # the gear's hold (_integrate_with_friction)
+                elif holds:  # the gear's hold (_integrate_with_friction)
                     p, w = self._integrate_with_friction(p, w, tau, h)
                 elif h / max_step - 1e-9 > 1.0:  # longer than one step: a gap in the samples
                     p, w = self._integrate(p, w, tau, h)
                 else:  # one step: _integrate's RK4 step written out (no call per interval)
-                    a = tau / inertia
-                    half, sixth = 0.5 * h, h / 6.0
-                    k1v = a + b * sin(p + off)
+                    if h != h_was:
+                        h_was, half, sixth = h, 0.5 * h, h / 6.0
+                    po = p + off
+                    k1v = a + b * sin(po)
                     k2p = w + half * k1v
-                    k2v = a + b * sin(p + off + half * w)
+                    k2v = a + b * sin(po + half * w)
                     k3p = w + half * k2v
-                    k3v = a + b * sin(p + off + half * k2p)
+                    k3v = a + b * sin(po + half * k2p)
                     k4p = w + h * k3v
-                    k4v = a + b * sin(p + off + h * k3p)
+                    k4v = a + b * sin(po + h * k3p)
                     p, w = (p + sixth * (w + 2.0 * k2p + 2.0 * k3p + k4p),
                             w + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
                 t0 = t1
             if k < n_in:
                 tau = taus[j]
+                a = tau / inertia
             if t0 >= sample_t:
                 break
         if not (isfinite(p) and isfinite(w)):
