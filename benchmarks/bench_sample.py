@@ -5,7 +5,7 @@ CPU clock. A figure to compare two versions of the per-sample path on a loaded m
 where e2e.py's run-to-run spread hides a few microseconds. Figures only, never asserts.
 
     python benchmarks/bench_sample.py [--samples N] [--repeat R] [--delay-ms D] [--profile]
-                                      [--parts]
+                                      [--parts [--cold]]
 
 The peer is a raw socket in this process, not timed: a HEARTBEAT with the autopilot armed
 in INSPECT (the node adopts it and streams, as after a companion restart), then ATTITUDE
@@ -20,7 +20,9 @@ its tracking core (predictor, controller, mixer, PWM map) replaced by the output
 first ("without the control law"); and with the whole inspection loop replaced by the step
 it gave first ("the node alone": receive, decode, dispatch, encode, send, log, periodic
 work). The stand-ins are measurement only: they show where the companion's time goes
-against the echo's.
+against the echo's. `--cold` disturbs the caches before every sample, untimed (a 4 MB
+copy and some unrelated interpreter work), as a process woken after others ran would
+find them.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from __future__ import annotations
 import argparse
 import collections
 import cProfile
+import json
 import math
 import os
 import pstats
@@ -218,10 +221,26 @@ def _first_answer_kept(obj: Any, name: str) -> None:
     setattr(obj, name, replay)
 
 
+class _CacheDisturber:
+    """Untimed work between samples that leaves the caches cold: a 4 MB copy (twice the
+    host's L2, as another process's work between two samples) and a JSON dump of a
+    1000-entry dict (other interpreter code)."""
+
+    def __init__(self) -> None:
+        self.src = bytes(range(256)) * (4 << 12)
+        self.dst = bytearray(len(self.src))
+        self.junk = {str(i): [i * 0.5] * 8 for i in range(1000)}
+
+    def __call__(self) -> None:
+        self.dst[:] = self.src
+        json.dumps(self.junk)
+
+
 PARTS = ("companion", "without the control law", "the node alone", "echo")
 
 
-def measure_parts(samples: int, repeat: int, delay_ms: float) -> dict[str, Any]:
+def measure_parts(samples: int, repeat: int, delay_ms: float, cold: bool = False
+                  ) -> dict[str, Any]:
     """CPU per sample (p50 of each round, us) of each of PARTS, rounds interleaved. A
     node waits while the others run: its stale limit is set to the longest allowed, and
     the rounds kept short, so that the waits are not reported as a stale attitude (a
@@ -240,12 +259,15 @@ def measure_parts(samples: int, repeat: int, delay_ms: float) -> dict[str, Any]:
             benches[PARTS[3]] = EchoBench()
             p50: dict[str, list[float]] = {part: [] for part in PARTS}
             frames0 = {part: b.frames for part, b in benches.items()}
+            disturb = _CacheDisturber() if cold else None
             for _ in range(repeat):
                 for part, bench in benches.items():
                     cpu = []
                     for i in range(samples):
                         if i % 400 == 0 and part != PARTS[3]:
                             bench.heartbeat()
+                        if disturb is not None:
+                            disturb()
                         cpu.append(bench.sample())
                     p50[part].append(1e6 * statistics.median(cpu))
             for part in PARTS:
@@ -253,7 +275,7 @@ def measure_parts(samples: int, repeat: int, delay_ms: float) -> dict[str, Any]:
                 if answered != samples * repeat:
                     return {"error": f"{part}: {answered} frames for {samples * repeat} "
                                      "samples: not the answering path"}
-            return {"samples": samples * repeat, "p50_us": p50}
+            return {"samples": samples * repeat, "p50_us": p50, "cold": cold}
         finally:
             for bench in benches.values():
                 bench.close()
@@ -303,10 +325,13 @@ def main() -> None:
                    "(the profiler's overhead inflates the figures)")
     p.add_argument("--parts", action="store_true", help="the companion, without its control "
                    "law, and without its inspection loop, beside the bare echo")
+    p.add_argument("--cold", action="store_true", help="with --parts: caches disturbed "
+                   "before every sample (shorter rounds, within the stale limit)")
     args = p.parse_args()
     if args.parts:  # short rounds, many of them (measure_parts)
-        _print_parts(measure_parts(min(args.samples, 250), max(args.repeat, 24),
-                                   args.delay_ms))
+        _print_parts(measure_parts(min(args.samples, 30 if args.cold else 250),
+                                   max(args.repeat, 48 if args.cold else 24), args.delay_ms,
+                                   args.cold))
         return
     r = measure(args.samples, args.repeat, args.delay_ms, args.profile)
     if "error" in r:
@@ -325,7 +350,8 @@ def _print_parts(r: dict[str, Any]) -> None:
     p50 = r["p50_us"]
     echo = statistics.median(p50["echo"])
     print(f"CPU per sample, p50 of each of {len(p50['echo'])} interleaved rounds "
-          f"({r['samples']} samples each part):")
+          f"({r['samples']} samples each part" + (", caches disturbed before each"
+                                                  if r["cold"] else "") + "):")
     for part in PARTS:
         mid = statistics.median(p50[part])
         print(f"  {part:24s} {mid:6.1f} us [{min(p50[part]):.1f}, {max(p50[part]):.1f}]"
