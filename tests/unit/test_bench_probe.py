@@ -131,16 +131,32 @@ def test_bench_sample_answers_every_sample_and_its_echo_sets_the_delay() -> None
     assert all(v > 0 for v in row["mean_us"] + row["p50_us"])
 
 
-def test_bench_sample_parts_answer_every_sample_and_keep_the_stand_ins_in_place() -> None:
-    """--parts: the companion, its two stand-ins and the echo each give a figure a round,
-    and the stand-ins still answer every sample with a frame (the path measured is the
-    answering one); no figure is judged."""
+@pytest.mark.parametrize("cold", [False, True])
+def test_bench_sample_parts_answer_every_sample_and_keep_the_stand_ins_in_place(
+        cold: bool) -> None:
+    """--parts (and --cold): the companion, its two stand-ins and the echo each give a
+    figure a round, and the stand-ins still answer every sample with a frame (the path
+    measured is the answering one); no figure is judged."""
     bench_sample = bench("bench_sample")
-    row = bench_sample.measure_parts(samples=40, repeat=2, delay_ms=10.0)
+    row = bench_sample.measure_parts(samples=40, repeat=2, delay_ms=10.0, cold=cold)
     assert "error" not in row, row.get("error")
+    assert row["cold"] is cold
     assert row["samples"] == 80
     assert set(row["p50_us"]) == set(bench_sample.PARTS)
     assert all(len(v) == 2 and all(x > 0 for x in v) for v in row["p50_us"].values())
+
+
+def test_compiled_core_tallies_a_pytest_run_by_its_errors() -> None:
+    out = "\n".join([
+        "..F.F", "E       TypeError: interpreted classes cannot inherit from compiled",
+        "E   TypeError: interpreted classes cannot inherit from compiled",
+        "E       assert 1 == 2", "E       TypeError: int object expected; got float",
+        "=== 2 failed, 3 passed in 1.00s ==="])
+    passed, failed, top = bench("compiled_core").tally(out)
+    assert (passed, failed) == (3, 2)
+    assert top == ["2 x TypeError: interpreted classes cannot inherit from compiled",
+                   "1 x TypeError: int object expected; got float"]
+    assert bench("compiled_core").tally("") == (0, 0, [])
 
 
 def test_long_frame_gaps_are_kept_with_their_times() -> None:
