@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-BENCH = REPO / "benchmarks"
 # Not copied: what is not the checkout's (the tests read its docs, patches and deploy files).
 NOT_COPIED = shutil.ignore_patterns(".git", ".venv", "__pycache__", "*.so", "build",
                                     ".hypothesis", ".pytest_cache", ".ruff_cache")
