@@ -283,7 +283,7 @@ class Node:
             self._garbage(f"receive error: {exc!r}")
             return
         answer_from = -1  # the oldest queued ATTITUDE that gets a frame
-        if conn is self.ap:
+        if conn is self.ap and len(batch) > 1:  # (one message: nothing queued behind it)
             # The newest and as many older as may be answered: fewer queued, all of them.
             left = 1 + catch_up.older_to_answer(self._catch_up, self._catch_up,
                                                 self._catch_up_budget, self._period_us,
