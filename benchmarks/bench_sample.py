@@ -74,6 +74,13 @@ class _Discard:
         pass
 
 
+def attitude_datagram(mav: Any, boot_ms: float) -> tuple[bytes, float]:
+    """The peer's ATTITUDE at autopilot time `boot_ms`, and its roll (rad): a slow swing."""
+    roll = 0.02 * math.sin(boot_ms / 700.0)
+    return bytes(mav.attitude_encode(int(boot_ms), roll, 0.0, 0.0, 0.0, 0.0, 0.0
+                                     ).pack(mav)), roll
+
+
 class Bench:
     """A node on loopback and the peer that feeds it."""
 
@@ -122,10 +129,8 @@ class Bench:
     def send_attitude(self) -> float:
         """The next ATTITUDE sample to the node, not yet handled: its roll, rad."""
         self.boot_ms += PERIOD_MS
-        t = self.boot_ms
-        roll = 0.02 * math.sin(t / 700.0)
-        self.peer.sendto(bytes(self.mav.attitude_encode(
-            int(t), roll, 0.0, 0.0, 0.0, 0.0, 0.0).pack(self.mav)), self.to_node)
+        data, roll = attitude_datagram(self.mav, self.boot_ms)
+        self.peer.sendto(data, self.to_node)
         return roll
 
     def sample(self) -> float:
@@ -184,10 +189,7 @@ class EchoBench:
 
     def sample(self) -> float:
         self.boot_ms += PERIOD_MS
-        t = self.boot_ms
-        self.peer.sendto(bytes(self.mav.attitude_encode(
-            int(t), 0.02 * math.sin(t / 700.0), 0.0, 0.0, 0.0, 0.0, 0.0).pack(self.mav)),
-            self.to_echo)
+        self.peer.sendto(attitude_datagram(self.mav, self.boot_ms)[0], self.to_echo)
         c0 = time.thread_time()
         if self.conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.2) is not None:
             self.conn.mav.set_actuator_control_target_send(
