@@ -8,10 +8,11 @@ bit-identical to pymavlink's: the same MAVLink 2 header, trailing-zero truncatio
 sequence number (shared with the link's pymavlink encoder) and signature when the link
 signs (tests/link/test_hot_codec.py proves it over random values).
 
-The CRC is MAVLink's X.25 (CRC-16/MCRF4XX: polynomial 0x1021 reflected, initial 0xFFFF).
-binascii.crc_hqx computes the same polynomial unreflected in C; reflecting every input byte
-and the result turns one into the other, which costs two table look-ups instead of a Python
-loop over the frame.
+The CRC is MAVLink's X.25 (CRC-16/MCRF4XX: polynomial 0x1021 reflected, initial 0xFFFF),
+computed by fastcrc, the C library pymavlink itself uses, in one call. Without it (a
+pymavlink older than its dependency on fastcrc) binascii.crc_hqx does: it computes the same
+polynomial unreflected in C, and reflecting every input byte and the result turns one into
+the other, two table look-ups instead of a Python loop over the frame.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import binascii
 import hashlib
 import os
 import struct
+from collections.abc import Callable
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -39,10 +41,20 @@ _CRC = struct.Struct("<H")
 _STAMP = struct.Struct("<BQ")
 
 
-def x25_crc(data: bytes | bytearray) -> int:
-    """MAVLink's CRC of `data` (what pymavlink's x25crc(data).crc gives)."""
+def x25_crc_by_hqx(data: bytes | bytearray | memoryview) -> int:
+    """MAVLink's CRC of `data` (what pymavlink's x25crc(data).crc gives), by crc_hqx."""
     c = binascii.crc_hqx(bytes(data).translate(_REFLECT8), 0xFFFF)
     return _REFLECT8[c >> 8] | (_REFLECT8[c & 0xFF] << 8)
+
+
+try:
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:
+    _mcrf4xx = None
+
+# MAVLink's CRC of a bytes-like object: fastcrc's when installed (a third of crc_hqx's time
+# with its reflections, for the two CRCs of every sample), else x25_crc_by_hqx.
+x25_crc: Callable[[bytes | bytearray | memoryview], int] = _mcrf4xx or x25_crc_by_hqx
 
 
 class MessageEncoder:

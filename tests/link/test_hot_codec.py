@@ -17,6 +17,7 @@ from bimppi_link.link.hot_codec import (
     MessageEncoder,
     decode_attitude,
     x25_crc,
+    x25_crc_by_hqx,
 )
 
 # every float32 bit pattern (NaN and infinities too), exact zeros for MAVLink 2's trailing-zero
@@ -132,6 +133,24 @@ def test_signed_attitude_is_left_to_pymavlink():
     assert decode_attitude(sender.file.buf) is None
 
 
+def mcrf4xx_by_definition(data: bytes) -> int:
+    """CRC-16/MCRF4XX bit by bit: polynomial 0x1021 reflected (0x8408), initial 0xFFFF."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
+    return crc
+
+
+def test_crc_check_value():
+    # the catalogued check value of CRC-16/MCRF4XX, for "123456789"
+    assert mcrf4xx_by_definition(b"123456789") == 0x6F91
+
+
 @given(st.binary(max_size=300))
 def test_crc_is_x25(data):
-    assert x25_crc(data) == mavlink2.x25crc(data).crc
+    # the one the hot path uses (fastcrc's when installed), the fallback, and pymavlink's
+    crc = mcrf4xx_by_definition(data)
+    assert x25_crc(data) == x25_crc_by_hqx(data) == mavlink2.x25crc(data).crc == crc
+    assert x25_crc(memoryview(bytearray(b"\0" + data))[1:]) == crc  # as encode passes it
