@@ -211,7 +211,8 @@ def line(name: str, r: dict[str, Any]) -> str:
             f"{r['max_ms']:7.2f}  skipped {r['skipped']:5d} of {r['attitudes']:6d} "
             f"({r['skipped_pct']:4.1f} %; sent bunched {r['attitudes_bunched']})  cpu "
             f"{r.get('cpu_pct', float('nan')):5.1f} % "
-            f"({r.get('cpu_us_per_answer', float('nan')):5.0f} us/answer)  longest gap "
+            f"({r.get('cpu_us_per_answer', float('nan')):5.0f} us/answer, "
+            f"{r.get('cpu_kernel_us_per_answer', float('nan')):3.0f} in the kernel)  longest gap "
             f"{r['longest_gap_ms']:6.1f} ms" + (f"  HOLDs {r['holds']}" if "holds" in r
                                                 else ""))
 

@@ -150,6 +150,33 @@ def cpu_seconds(pid: int) -> float:
     return total / 1e9
 
 
+def user_kernel_ticks(stat: str) -> tuple[int, int]:
+    """(utime, stime) clock ticks from one /proc/.../stat line. The command name in
+    parentheses may hold spaces and parentheses: the fields are counted after its last ')'."""
+    fields = stat[stat.rindex(")") + 2:].split()
+    return int(fields[11]), int(fields[12])  # the 14th and 15th fields of the line
+
+
+def cpu_ticks(pid: int) -> tuple[int, int]:
+    """(user, kernel) clock ticks of every thread of `pid` so far. Ticks are sampled: their
+    ratio splits cpu_seconds' precise total, they are not a total themselves."""
+    user = kernel = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            u, k = user_kernel_ticks((task / "stat").read_text())
+        except (OSError, ValueError, IndexError):
+            continue  # a thread that just ended
+        user, kernel = user + u, kernel + k
+    return user, kernel
+
+
+def kernel_share(user_ticks: int, kernel_ticks: int) -> float:
+    """The part of the CPU time spent in the kernel (system calls, the network stack, the
+    wake-ups): nan when no tick fell in the window."""
+    total = user_ticks + kernel_ticks
+    return kernel_ticks / total if total > 0 else float("nan")
+
+
 def _proxy(listen: socket.socket, upstream_port: int, measuring: Any, stop: Any,
            results: Any) -> None:
     up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -211,6 +238,7 @@ class Probe:
 
     def measure(self, seconds: float, pid: int | None) -> dict[str, Any]:
         c0 = cpu_seconds(pid) if pid else 0.0
+        ticks0 = cpu_ticks(pid) if pid else (0, 0)
         rss0 = rss_kib(pid) if pid else None
         peak = rss0 or 0
         t0 = time.perf_counter()
@@ -221,12 +249,16 @@ class Probe:
             if pid:
                 peak = max(peak, rss_kib(pid) or 0)
         c1 = cpu_seconds(pid) if pid else 0.0
+        ticks1 = cpu_ticks(pid) if pid else (0, 0)
         wall = time.perf_counter() - t0
         self._stop.set()
         out = self._results.get(timeout=10)
         if pid:
             out["cpu_pct"] = 100.0 * (c1 - c0) / wall
             out["cpu_us_per_answer"] = 1e6 * (c1 - c0) / max(out["answered"], 1)
+            share = kernel_share(ticks1[0] - ticks0[0], ticks1[1] - ticks0[1])
+            out["cpu_kernel_share"] = share
+            out["cpu_kernel_us_per_answer"] = share * out["cpu_us_per_answer"]
         out["seconds"] = wall
         if rss0 is not None:
             out["rss_start_kib"], out["rss_peak_kib"] = rss0, peak

@@ -95,7 +95,8 @@ def sitl_part(seconds: float, repeat: int) -> dict[str, Any]:
 
 
 E2E_KEYS = ("p50_ms", "p99_ms", "max_ms", "skipped_pct", "skipped", "cpu_pct",
-            "cpu_us_per_answer", "longest_gap_ms", "attitudes_bunched")
+            "cpu_us_per_answer", "cpu_kernel_us_per_answer", "longest_gap_ms",
+            "attitudes_bunched")
 
 
 def _collect(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -186,23 +187,26 @@ def markdown(res: dict[str, Any]) -> str:
               "regime I on the pipe; echo: a bare pymavlink program answering every "
               "ATTITUDE with a fixed frame, on the same SITL).", "",
               "| rate | who | p50 ms | p99 ms | max ms | skipped % | CPU % of a core | "
-              "µs CPU per answer |", "|---|---|---|---|---|---|---|---|"]
+              "µs CPU per answer | of it in the kernel, µs |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for row in res["e2e"]:
         for who in ("companion", "echo"):
             r = row[who]
             if "p50_ms" not in r:
                 lines.append(f"| {row['rate_hz']:g} Hz | {who} | error: "
-                             f"{'; '.join(r.get('errors', []))[:80]} | | | | | |")
+                             f"{'; '.join(r.get('errors', []))[:80]} | | | | | | |")
                 continue
+            kernel = _s(r["cpu_kernel_us_per_answer"], ".0f") \
+                if "cpu_kernel_us_per_answer" in r else "not measured"
             lines.append(f"| {row['rate_hz']:g} Hz | {who} | {_s(r['p50_ms'])} | "
                          f"{_s(r['p99_ms'])} | {_s(r['max_ms'], '.1f')} | "
                          f"{_s(r['skipped_pct'], '.1f')} | {_s(r['cpu_pct'], '.1f')} | "
-                         f"{_s(r['cpu_us_per_answer'], '.0f')} |")
+                         f"{_s(r['cpu_us_per_answer'], '.0f')} | {kernel} |")
         ratio = row["ratio"]
         if ratio.get("p50_ms", {}).get("runs"):
             lines.append(f"| {row['rate_hz']:g} Hz | companion ÷ echo | "
                          f"{_s(ratio['p50_ms'])}× | {_s(ratio['p99_ms'])}× | | | "
-                         f"{_s(ratio['cpu_pct'])}× | {_s(ratio['cpu_us_per_answer'])}× |")
+                         f"{_s(ratio['cpu_pct'])}× | {_s(ratio['cpu_us_per_answer'])}× | |")
     lines.append("")
     lo, hi = PI_SLOWDOWN
     lines += [f"Raspberry Pi 3B+, **an estimate**: the companion under a CPU quota of 1/{lo:g} "

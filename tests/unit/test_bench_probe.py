@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +87,22 @@ def test_gap_histogram_bins_by_upper_edge() -> None:
     hist = bench("probe").gap_histogram([2.5, 2.6, 20.0, 100.0, 100.1, 0.1])
     assert hist == {"<=2.5": 2, "<=5": 1, "<=10": 0, "<=20": 1, "<=50": 0, "<=100": 1,
                     ">100": 1}
+
+
+def test_user_and_kernel_ticks_are_read_past_a_command_name_with_spaces() -> None:
+    probe = bench("probe")
+    # fields 14 and 15 (utime, stime) are 113 and 11; the name holds ") (" and spaces
+    stat = ("30125 (py thon) (x) S 30100 30125 30100 0 -1 4194560 2120 0 0 0 113 11 0 0 "
+            "20 0 4 0 96000 300000000 9000")
+    assert probe.user_kernel_ticks(stat) == (113, 11)
+    assert probe.kernel_share(113, 11) == 11 / 124
+    assert math.isnan(probe.kernel_share(0, 0))
+
+
+def test_the_kernel_share_of_this_process_is_read_from_proc() -> None:
+    probe = bench("probe")
+    user, kernel = probe.cpu_ticks(os.getpid())
+    assert user > 0 and kernel >= 0  # this test run has used CPU already
 
 
 def test_percentile_nearest_rank() -> None:
