@@ -3,14 +3,16 @@ pymavlink echo (benchmarks/echo.py) answering the same SITL, each behind the tim
 proxy (benchmarks/probe.py), at one ATTITUDE rate. Figures only, never asserts.
 
     python benchmarks/e2e.py [--rates 50 100 200 400] [--seconds S] [--share F]
-                             [--companion-config YAML]
+                             [--companion-config YAML | --together]
 
 Per run: latency ATTITUDE -> frame (p50, p99, max), samples unanswered (skipped), the
 answerer's CPU (% of one core and us per answered sample), frame gaps, and the autopilot's
 HOLDs during the window. --share F puts the answerer under a CPU quota of F of one core
 (benchmarks/quota.py), as a stand-in for a slower computer. --companion-config gives the
 companion a settings file, e.g. with the `host:` levers (docs/install.md); with it, the
-default companion runs too, beside it in the same run, as the baseline.
+default companion runs too, beside it in the same run, as the baseline. --together runs
+the companion's stack and the echo's at once and measures both over the same window (by
+default one runs after the other).
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +103,9 @@ def autopilot_at_fifo(pids: list[int], fifo: int) -> None:
         os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(fifo + 1))
 
 
+Measure = Callable[[float], dict[str, Any]]  # seconds -> the answerer's row
+
+
 def companion(rate_hz: float, seconds: float, share: float | None = None,
               out: Path | None = None, stall_log: Path | None = None,
               threshold_ms: float = 5.0, companion_config: Path | None = None,
@@ -108,6 +115,18 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
     at SCHED_FIFO `fifo` and the SITL and the probe at `fifo` + 1 (needs root or
     RLIMIT_RTPRIO); with `slow_disk_ms` (and `stall_log`), on a disk whose renames, fsyncs
     and free-space checks each wait that long (instrumented_node.py --slow-disk)."""
+    with companion_ready(rate_hz, share, out, stall_log, threshold_ms, companion_config,
+                         fifo, slow_disk_ms) as measure:
+        return measure(seconds)
+
+
+@contextlib.contextmanager
+def companion_ready(rate_hz: float, share: float | None = None, out: Path | None = None,
+                    stall_log: Path | None = None, threshold_ms: float = 5.0,
+                    companion_config: Path | None = None, fifo: int | None = None,
+                    slow_disk_ms: float | None = None) -> Iterator[Measure]:
+    """The companion of `companion()` up, armed, in I and settled: yields its measurement
+    (a row with "error" if it never got there), then takes it all down."""
     with tempfile.TemporaryDirectory(prefix="bimppi-e2e-") as tmp:
         where = out or Path(tmp)
         probes: list[Probe] = []
@@ -125,32 +144,33 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
             autopilot_at_fifo([s.sitl.popen.pid, *(p.pid for p in probes)], fifo)
         quota = None
         try:
-            if not s.wait_node_up(30):
-                return {"error": "the companion did not come up: " + s.node.tail()}
-            ok, why = s.arm()
-            if not ok:
-                return {"error": why}
-            result, why = s.request_regime(Regime.I, timeout=20)
-            if result != MAV_RESULT_ACCEPTED or not s.wait_regime(Regime.I, 10):
-                return {"error": f"I refused: {why}"}
+            why = _into_inspection(s)
+            if why is not None:
+                yield lambda _seconds: {"error": why}
+                return
             time.sleep(SETTLE_S)
             pid = s.node.popen.pid
             quota = _with_quota(pid, share)
-            since = time.monotonic()
-            counters0 = dict(s.gcs.seen.ap_counters)
-            row = probes[0].measure(seconds, pid)
-            # The window only: at its end the probe stops forwarding, and 100 ms later the
-            # autopilot HOLDs (the teardown, not the run; a 30-minute summary takes longer).
-            until = since + row["seconds"]
-            row["holds"] = sum(1 for t in s.gcs.texts(AUTOPILOT, since, until)
-                               if t.startswith(TEXT_STREAM_LOST))
-            # What the autopilot said and counted meanwhile: why a HOLD came, if one did.
-            row["autopilot_texts"] = s.gcs.texts(AUTOPILOT, since, until)[:50]
-            row["companion_texts"] = s.gcs.texts(NODE, since, until)[:50]
-            row["autopilot_counter_changes"] = {
-                k: v - counters0.get(k, 0) for k, v in s.gcs.seen.ap_counters.items()
-                if v != counters0.get(k, 0)}
-            return row
+
+            def measure(seconds: float) -> dict[str, Any]:
+                since = time.monotonic()
+                counters0 = dict(s.gcs.seen.ap_counters)
+                row = probes[0].measure(seconds, pid)
+                # The window only: at its end the probe stops forwarding, and 100 ms later
+                # the autopilot HOLDs (the teardown, not the run; a 30-minute summary takes
+                # longer).
+                until = since + row["seconds"]
+                row["holds"] = sum(1 for t in s.gcs.texts(AUTOPILOT, since, until)
+                                   if t.startswith(TEXT_STREAM_LOST))
+                # What the autopilot said and counted meanwhile: why a HOLD came, if one did.
+                row["autopilot_texts"] = s.gcs.texts(AUTOPILOT, since, until)[:50]
+                row["companion_texts"] = s.gcs.texts(NODE, since, until)[:50]
+                row["autopilot_counter_changes"] = {
+                    k: v - counters0.get(k, 0) for k, v in s.gcs.seen.ap_counters.items()
+                    if v != counters0.get(k, 0)}
+                return row
+
+            yield measure
         finally:
             if quota is not None:
                 quota.stop()
@@ -159,9 +179,29 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
             s.close()
 
 
+def _into_inspection(s: Session) -> str | None:
+    """Up, armed and streaming in I; None, or why not."""
+    if not s.wait_node_up(30):
+        return "the companion did not come up: " + s.node.tail()
+    ok, why = s.arm()
+    if not ok:
+        return why
+    result, why = s.request_regime(Regime.I, timeout=20)
+    if result != MAV_RESULT_ACCEPTED or not s.wait_regime(Regime.I, 10):
+        return f"I refused: {why}"
+    return None
+
+
 def echo(rate_hz: float, seconds: float, share: float | None = None) -> dict[str, Any]:
     """The bare pymavlink echo answering the SITL (on the pipe, not in INSPECT: the SITL
     streams ATTITUDE the same and ignores the frames' effect; only the timing counts)."""
+    with echo_ready(rate_hz, share) as measure:
+        return measure(seconds)
+
+
+@contextlib.contextmanager
+def echo_ready(rate_hz: float, share: float | None = None) -> Iterator[Measure]:
+    """The echo of `echo()` up, with its own SITL and proxy: yields its measurement."""
     with tempfile.TemporaryDirectory(prefix="bimppi-echo-") as tmp:
         out = Path(tmp)
         ap_port = free_udp_port()
@@ -176,7 +216,7 @@ def echo(rate_hz: float, seconds: float, share: float | None = None) -> dict[str
         try:
             time.sleep(SETTLE_S + 1.0)  # the SITL up, the stream requested
             quota = _with_quota(proc.pid, share)
-            return probe.measure(seconds, proc.pid)
+            yield lambda seconds: probe.measure(seconds, proc.pid)
         finally:
             if quota is not None:
                 quota.stop()
@@ -204,6 +244,27 @@ def side_by_side(rate_hz: float, seconds: float, share: float | None = None,
     return row
 
 
+def together(rate_hz: float, seconds: float, share: float | None = None) -> dict[str, Any]:
+    """The companion and the echo measured over the same window, each with its own SITL
+    and proxy. One after the other (side_by_side), the host's changes of speed between the
+    two windows go into their ratio; here they reach both alike. The two stacks share the
+    cores, so each also loads the other: the absolute figures are not side_by_side's."""
+    with companion_ready(rate_hz, share) as companion_measure, \
+            echo_ready(rate_hz, share) as echo_measure:
+        rows: dict[str, dict[str, Any]] = {}
+
+        def measure_echo() -> None:
+            rows["echo"] = echo_measure(seconds)
+
+        thread = threading.Thread(target=measure_echo, name="echo window")
+        thread.start()
+        c = companion_measure(seconds)
+        thread.join()
+    e = rows.get("echo", {"error": "the echo's measurement did not finish"})
+    return {"rate_hz": rate_hz, "companion": c, "echo": e, "ratio": _ratios(c, e),
+            "together": True}
+
+
 def line(name: str, r: dict[str, Any]) -> str:
     if "error" in r:
         return f"  {name:9} ERROR {r['error']}"
@@ -224,14 +285,20 @@ def main() -> None:
     p.add_argument("--share", type=float, default=None, help="CPU quota, share of one core")
     p.add_argument("--companion-config", type=Path, default=None, metavar="YAML",
                    help="also run the companion with these settings (e.g. host: levers)")
+    p.add_argument("--together", action="store_true",
+                   help="measure the companion and the echo over the same window")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
+    if args.together and args.companion_config is not None:
+        p.error("--together measures the default companion only: drop --companion-config")
     rows = []
     for rate in args.rates:
-        r = side_by_side(rate, args.seconds, args.share, args.companion_config)
+        r = together(rate, args.seconds, args.share) if args.together else \
+            side_by_side(rate, args.seconds, args.share, args.companion_config)
         rows.append(r)
         print(f"{rate:g} Hz, {args.seconds:g} s" + (f", CPU quota {args.share:g}"
-                                                     if args.share else ""), flush=True)
+                                                     if args.share else "")
+              + (", both in the same window" if args.together else ""), flush=True)
         print(line("companion", r["companion"]))
         print(line("echo", r["echo"]))
         print("  ratio    " + "  ".join(f"{k} {v:.2f}x" for k, v in r["ratio"].items()),

@@ -116,12 +116,27 @@ def e2e_part(rates: list[float], seconds: float, repeat: int) -> list[dict[str, 
     for rate in rates:
         runs = [e2e.side_by_side(rate, seconds) for _ in range(repeat)]
         ratios = {k: spread([r["ratio"][k] for r in runs if k in r["ratio"]])
-                  for k in ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer")}
+                  for k in RATIO_KEYS}
         out.append({"rate_hz": rate, "seconds": seconds,
                     "companion": _collect([r["companion"] for r in runs]),
                     "echo": _collect([r["echo"] for r in runs]), "ratio": ratios})
         print(f"  e2e {rate:g} Hz done", flush=True)
     return out
+
+
+RATIO_KEYS = ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer")
+
+
+def together_part(rate: float, seconds: float, repeat: int) -> dict[str, Any]:
+    """The ratios with both answerers measured over the same window (e2e.together): the
+    host's changes of speed between two windows stay out of them."""
+    runs = [e2e.together(rate, seconds) for _ in range(repeat)]
+    print(f"  e2e {rate:g} Hz in one window done", flush=True)
+    return {"rate_hz": rate, "seconds": seconds,
+            "companion": _collect([r["companion"] for r in runs]),
+            "echo": _collect([r["echo"] for r in runs]),
+            "ratio": {k: spread([r["ratio"][k] for r in runs if k in r["ratio"]])
+                      for k in RATIO_KEYS}}
 
 
 def holds(r: dict[str, Any]) -> bool:
@@ -208,6 +223,15 @@ def markdown(res: dict[str, Any]) -> str:
                          f"{_s(ratio['p50_ms'])}× | {_s(ratio['p99_ms'])}× | | | "
                          f"{_s(ratio['cpu_pct'])}× | {_s(ratio['cpu_us_per_answer'])}× | |")
     lines.append("")
+    both = res.get("together")
+    if both and both["ratio"]["cpu_us_per_answer"].get("runs"):
+        ratio, n = both["ratio"], len(both["ratio"]["cpu_us_per_answer"]["runs"])
+        lines += [f"The same ratios with both measured over the same window "
+                  f"(`e2e.py --together`), {both['rate_hz']:g} Hz, {n} runs of "
+                  f"{both['seconds']:g} s: CPU per answer {_s(ratio['cpu_us_per_answer'])}×, "
+                  f"p50 {_s(ratio['p50_ms'])}×. One after the other, as above, the host's "
+                  "changes of speed between the two windows go into the ratio; here the two "
+                  "stacks share the cores, so each also loads the other.", ""]
     lo, hi = PI_SLOWDOWN
     lines += [f"Raspberry Pi 3B+, **an estimate**: the companion under a CPU quota of 1/{lo:g} "
               f"and 1/{hi:g} of one core here (Python on a Pi 3B+ core taken as {lo:g}–{hi:g}× "
@@ -285,6 +309,8 @@ def main() -> None:
         print("end to end ...", flush=True)
         res["e2e"] = e2e_part([400.0] if quick else [50.0, 100.0, 200.0, 400.0],
                               3.0 if quick else 10.0, repeat)
+        if not quick:
+            res["together"] = together_part(400.0, 10.0, repeat)
         print("pi budget ...", flush=True)
         res["pi"] = pi_part([400.0] if quick else [50.0, 100.0, 200.0, 400.0],
                             3.0 if quick else 10.0, 1)

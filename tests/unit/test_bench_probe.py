@@ -4,9 +4,12 @@ Nothing here times anything."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +108,32 @@ def test_the_kernel_share_of_this_process_is_read_from_proc() -> None:
     assert user > 0 and kernel >= 0  # this test run has used CPU already
 
 
+def test_together_measures_the_companion_and_the_echo_over_the_same_window(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each stand-in measurement waits for the other to have begun: run one after the
+    other, the first would wait in vain (its row then says so)."""
+    e2e = bench("e2e")
+    began = {"companion": threading.Event(), "echo": threading.Event()}
+
+    def ready(me: str, other: str, cpu_us: float) -> Any:
+        @contextlib.contextmanager
+        def up(_rate: float, _share: float | None = None) -> Iterator[Any]:
+            def measure(seconds: float) -> dict[str, Any]:
+                began[me].set()
+                overlapped = began[other].wait(timeout=30.0)
+                return {"seconds": seconds, "overlapped": overlapped, "p50_ms": 1.0,
+                        "cpu_us_per_answer": cpu_us}
+            yield measure
+        return up
+
+    monkeypatch.setattr(e2e, "companion_ready", ready("companion", "echo", 300.0))
+    monkeypatch.setattr(e2e, "echo_ready", ready("echo", "companion", 200.0))
+    row = e2e.together(400.0, 2.0)
+    assert row["companion"]["overlapped"] and row["echo"]["overlapped"]
+    assert row["ratio"] == {"p50_ms": 1.0, "cpu_us_per_answer": 1.5}
+    assert row["together"] is True
+
+
 def test_percentile_nearest_rank() -> None:
     probe = bench("probe")
     assert probe.percentile([3.0, 1.0, 2.0], 0.5) == 2.0
@@ -128,6 +157,18 @@ def test_readme_section_is_replaced_between_its_markers_only() -> None:
         f"# t\nbefore\n{run.README_BEGIN}\nnew table\n{run.README_END}\nafter\n"
     with pytest.raises(SystemExit, match="marker"):
         run.replace_section("# no markers\n", new)
+
+
+def test_the_same_window_ratios_get_their_line_when_measured() -> None:
+    run = bench("run")
+    res = json.loads((Path(bench_scripts.BENCH) / "results.json").read_text())
+    res.pop("together", None)
+    assert "--together" not in run.markdown(res)
+    res["together"] = {"rate_hz": 400.0, "seconds": 10.0, "ratio": {
+        "cpu_us_per_answer": run.spread([1.84, 1.69, 1.80]),
+        "p50_ms": run.spread([1.5, 1.6, 1.7])}}
+    assert "(`e2e.py --together`), 400 Hz, 3 runs of 10 s: CPU per answer 1.80 " \
+        "(1.69–1.84)×, p50 1.60 (1.50–1.70)×." in run.markdown(res)
 
 
 def test_spread_reports_median_and_range_and_ignores_nan() -> None:
