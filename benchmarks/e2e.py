@@ -227,9 +227,11 @@ def echo_ready(rate_hz: float, share: float | None = None) -> Iterator[Measure]:
             sitl.stop()
 
 
+RATIO_KEYS = ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer")  # companion ÷ echo
+
+
 def _ratios(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
-    return {key: a[key] / b[key] for key in ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer")
-            if key in a and key in b and b[key]}
+    return {key: a[key] / b[key] for key in RATIO_KEYS if key in a and key in b and b[key]}
 
 
 def side_by_side(rate_hz: float, seconds: float, share: float | None = None,

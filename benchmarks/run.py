@@ -111,32 +111,30 @@ def _collect(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _pair_rows(rate: float, seconds: float, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Runs of one rate, each a companion row, an echo row and their ratios, as spreads."""
+    return {"rate_hz": rate, "seconds": seconds,
+            "companion": _collect([r["companion"] for r in runs]),
+            "echo": _collect([r["echo"] for r in runs]),
+            "ratio": {k: spread([r["ratio"][k] for r in runs if k in r["ratio"]])
+                      for k in e2e.RATIO_KEYS}}
+
+
 def e2e_part(rates: list[float], seconds: float, repeat: int) -> list[dict[str, Any]]:
     out = []
     for rate in rates:
-        runs = [e2e.side_by_side(rate, seconds) for _ in range(repeat)]
-        ratios = {k: spread([r["ratio"][k] for r in runs if k in r["ratio"]])
-                  for k in RATIO_KEYS}
-        out.append({"rate_hz": rate, "seconds": seconds,
-                    "companion": _collect([r["companion"] for r in runs]),
-                    "echo": _collect([r["echo"] for r in runs]), "ratio": ratios})
+        out.append(_pair_rows(rate, seconds,
+                              [e2e.side_by_side(rate, seconds) for _ in range(repeat)]))
         print(f"  e2e {rate:g} Hz done", flush=True)
     return out
-
-
-RATIO_KEYS = ("p50_ms", "p99_ms", "cpu_pct", "cpu_us_per_answer")
 
 
 def together_part(rate: float, seconds: float, repeat: int) -> dict[str, Any]:
     """The ratios with both answerers measured over the same window (e2e.together): the
     host's changes of speed between two windows stay out of them."""
-    runs = [e2e.together(rate, seconds) for _ in range(repeat)]
+    row = _pair_rows(rate, seconds, [e2e.together(rate, seconds) for _ in range(repeat)])
     print(f"  e2e {rate:g} Hz in one window done", flush=True)
-    return {"rate_hz": rate, "seconds": seconds,
-            "companion": _collect([r["companion"] for r in runs]),
-            "echo": _collect([r["echo"] for r in runs]),
-            "ratio": {k: spread([r["ratio"][k] for r in runs if k in r["ratio"]])
-                      for k in RATIO_KEYS}}
+    return row
 
 
 def holds(r: dict[str, Any]) -> bool:

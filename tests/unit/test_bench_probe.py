@@ -171,6 +171,18 @@ def test_the_same_window_ratios_get_their_line_when_measured() -> None:
         "(1.69–1.84)×, p50 1.60 (1.50–1.70)×." in run.markdown(res)
 
 
+def test_pair_rows_spread_both_answerers_and_their_ratios() -> None:
+    run = bench("run")
+    runs = [{"companion": {"p50_ms": c}, "echo": {"p50_ms": e}, "ratio": {"p50_ms": c / e}}
+            for c, e in ((0.375, 0.25), (0.5, 0.25), (0.75, 0.5))]
+    row = run._pair_rows(400.0, 10.0, runs)
+    assert (row["rate_hz"], row["seconds"]) == (400.0, 10.0)
+    assert row["companion"]["p50_ms"]["median"] == 0.5
+    assert row["echo"]["p50_ms"]["median"] == 0.25
+    assert (row["ratio"]["p50_ms"]["min"], row["ratio"]["p50_ms"]["max"]) == (1.5, 2.0)
+    assert row["ratio"]["cpu_pct"]["runs"] == []  # not measured: an empty spread
+
+
 def test_spread_reports_median_and_range_and_ignores_nan() -> None:
     s = bench("run").spread([3.0, float("nan"), 1.0, 2.0])
     assert (s["median"], s["min"], s["max"]) == (2.0, 1.0, 3.0)
