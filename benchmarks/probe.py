@@ -17,6 +17,7 @@ import os
 import selectors
 import socket
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -139,15 +140,18 @@ class Recorder:
         }
 
 
-def cpu_seconds(pid: int) -> float:
-    """CPU time (s) of every thread of `pid` so far, from schedstat (ns resolution)."""
-    total = 0
+def _per_thread(pid: int, name: str, read: Callable[[str], Any]) -> Iterator[Any]:
+    """`read` of /proc/PID/task/*/`name`, for every thread of `pid` still there."""
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
-            total += int((task / "schedstat").read_text().split()[0])
+            yield read((task / name).read_text())
         except (OSError, ValueError, IndexError):
             continue  # a thread that just ended
-    return total / 1e9
+
+
+def cpu_seconds(pid: int) -> float:
+    """CPU time (s) of every thread of `pid` so far, from schedstat (ns resolution)."""
+    return sum(_per_thread(pid, "schedstat", lambda text: int(text.split()[0]))) / 1e9
 
 
 def user_kernel_ticks(stat: str) -> tuple[int, int]:
@@ -161,11 +165,7 @@ def cpu_ticks(pid: int) -> tuple[int, int]:
     """(user, kernel) clock ticks of every thread of `pid` so far. Ticks are sampled: their
     ratio splits cpu_seconds' precise total, they are not a total themselves."""
     user = kernel = 0
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            u, k = user_kernel_ticks((task / "stat").read_text())
-        except (OSError, ValueError, IndexError):
-            continue  # a thread that just ended
+    for u, k in _per_thread(pid, "stat", user_kernel_ticks):
         user, kernel = user + u, kernel + k
     return user, kernel
 
