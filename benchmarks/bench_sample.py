@@ -5,13 +5,15 @@ CPU clock. A figure to compare two versions of the per-sample path on a loaded m
 where e2e.py's run-to-run spread hides a few microseconds. Figures only, never asserts.
 
     python benchmarks/bench_sample.py [--samples N] [--repeat R] [--delay-ms D] [--profile]
-                                      [--parts [--cold]]
+                                      [--vehicle-config NAME] [--parts [--cold]]
 
 The peer is a raw socket in this process, not timed: a HEARTBEAT with the autopilot armed
 in INSPECT (the node adopts it and streams, as after a companion restart), then ATTITUDE
 samples 2.5 ms apart in autopilot time (not paced: the node answers each before the next
 is sent), and every 10th frame echoed as applied `--delay-ms` later (the delay estimator
-and the predictor run as in flight). The GCS link is open and silent.
+and the predictor run as in flight). The GCS link is open and silent. Besides the round's
+CPU it gives the part of it before the frame's send: the companion's share of the latency.
+`--vehicle-config adaptive` runs the adaptive controller with its load estimator.
 
 `--parts` puts the per-sample path beside the bare echo (benchmarks/echo.py's loop body:
 pymavlink's recv_match and set_actuator_control_target_send on the same kind of socket,
@@ -85,14 +87,18 @@ class Bench:
     """A node on loopback and the peer that feeds it."""
 
     def __init__(self, log_dir: str, delay_ms: float,
-                 overrides: dict[str, object] | None = None) -> None:
+                 overrides: dict[str, object] | None = None,
+                 vehicle_config: str = "tuned") -> None:
         ap_port, gcs_port = free_udp_port(), free_udp_port()
         settings = companion_settings.load(None, {
             "link.autopilot_url": f"udpin:127.0.0.1:{ap_port}",
             "link.gcs_url": f"udpin:127.0.0.1:{gcs_port}", "logs.dir": log_dir,
-            "streams.attitude_hz": 1000.0 / PERIOD_MS, "vehicle_config": "tuned",
+            "streams.attitude_hz": 1000.0 / PERIOD_MS, "vehicle_config": vehicle_config,
             **(overrides or {})})
-        self.node = Node(settings, config.load("tuned"))
+        self.node = Node(settings, config.load(vehicle_config))
+        self.sent_at: float | None = None  # this thread's CPU clock at the round's first send
+        self.to_send = 0.0
+        self._timed_writes(self.node.ap)
         self.peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.peer.bind(("127.0.0.1", 0))
         self.peer.setblocking(False)
@@ -104,6 +110,19 @@ class Bench:
         self.delay_ms = delay_ms
         self.frames = 0
         self.in_flight: collections.deque[tuple[float, Any]] = collections.deque()
+
+    def _timed_writes(self, link: Any) -> None:
+        """Note when the round first writes to the autopilot: the frame, in a round that
+        answers a sample (the node's heartbeat and requests come after it, in the round's
+        periodic work)."""
+        write = link.write
+
+        def timed(buf: bytes) -> Any:
+            if self.sent_at is None:
+                self.sent_at = time.thread_time()
+            return write(buf)
+
+        link.write = timed
 
     def _send(self, msg: Any) -> None:
         self.peer.sendto(bytes(msg.pack(self.mav)), self.to_node)
@@ -134,14 +153,17 @@ class Bench:
         return roll
 
     def sample(self) -> float:
-        """One ATTITUDE answered: this thread's CPU seconds in the node's loop round."""
+        """One ATTITUDE answered: this thread's CPU seconds in the node's loop round
+        (`to_send`: of them, those before the frame's send)."""
         self.send_attitude()
         t = self.boot_ms
+        self.sent_at = None
         c0 = time.thread_time()
         self.node.poll_once(0.1)
-        cpu = time.thread_time() - c0
+        c1 = time.thread_time()
+        self.to_send = (self.sent_at if self.sent_at is not None else c1) - c0
         self._collect_frames(t)
-        return cpu
+        return c1 - c0
 
     def _collect_frames(self, t: float) -> None:
         while True:
@@ -238,6 +260,23 @@ class _CacheDisturber:
         json.dumps(self.junk)
 
 
+def _first_step_kept(loop: Any) -> None:
+    """The inspection loop's `attitude` replaced by the step its first call gives, the
+    frame in it sent through the node's `send` as the real loop sends it."""
+    real = loop.attitude
+    kept: list[Any] = []
+
+    def replay(sample: Any, send: Any = None) -> Any:
+        if not kept:
+            kept.append(real(sample))
+        step = kept[0]
+        if send is not None and step.frame is not None:
+            send(step.frame)
+        return step
+
+    loop.attitude = replay
+
+
 PARTS = ("companion", "without the control law", "the node alone", "echo")
 
 
@@ -257,7 +296,7 @@ def measure_parts(samples: int, repeat: int, delay_ms: float, cold: bool = False
                 if bench.node.machine.state is not State.I:
                     return {"error": f"the node is in {bench.node.machine.state.value}"}
             _first_answer_kept(benches[PARTS[1]].node.loop.core, "step")
-            _first_answer_kept(benches[PARTS[2]].node.loop, "attitude")
+            _first_step_kept(benches[PARTS[2]].node.loop)
             benches[PARTS[3]] = EchoBench()
             p50: dict[str, list[float]] = {part: [] for part in PARTS}
             frames0 = {part: b.frames for part, b in benches.items()}
@@ -283,10 +322,10 @@ def measure_parts(samples: int, repeat: int, delay_ms: float, cold: bool = False
                 bench.close()
 
 
-def measure(samples: int, repeat: int, delay_ms: float, profile: bool = False
-            ) -> dict[str, Any]:
+def measure(samples: int, repeat: int, delay_ms: float, profile: bool = False,
+            vehicle_config: str = "tuned") -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="bimppi-bench-sample-") as tmp:
-        bench = Bench(tmp, delay_ms)
+        bench = Bench(tmp, delay_ms, vehicle_config=vehicle_config)
         try:
             bench.settle()
             node = bench.node
@@ -295,22 +334,26 @@ def measure(samples: int, repeat: int, delay_ms: float, profile: bool = False
             rounds: list[list[float]] = []
             profiler = cProfile.Profile() if profile else None
             frames0 = bench.frames
+            to_send: list[list[float]] = []
             for _ in range(repeat):
-                cpu = []
+                cpu, before_send = [], []
                 if profiler is not None:
                     profiler.enable()
                 for i in range(samples):
                     if i % 400 == 0:
                         bench.heartbeat()  # as the autopilot's 1 Hz, a little more often
                     cpu.append(bench.sample())
+                    before_send.append(bench.to_send)
                 if profiler is not None:
                     profiler.disable()
                 rounds.append(cpu)
+                to_send.append(before_send)
             row: dict[str, Any] = {
                 "samples": samples * repeat, "frames": bench.frames - frames0,
                 "delay_estimate_ms": 1e3 * (node.loop.delay_estimator.estimate or 0.0),
                 "mean_us": [1e6 * statistics.fmean(r) for r in rounds],
-                "p50_us": [1e6 * statistics.median(r) for r in rounds]}
+                "p50_us": [1e6 * statistics.median(r) for r in rounds],
+                "to_send_p50_us": [1e6 * statistics.median(r) for r in to_send]}
             if profiler is not None:
                 row["profile"] = profiler
             return row
@@ -329,19 +372,23 @@ def main() -> None:
                    "law, and without its inspection loop, beside the bare echo")
     p.add_argument("--cold", action="store_true", help="with --parts: caches disturbed "
                    "before every sample (shorter rounds, within the stale limit)")
+    p.add_argument("--vehicle-config", default="tuned", choices=sorted(config.SHIPPED),
+                   help="the companion's shipped vehicle configuration (not with --parts)")
     args = p.parse_args()
     if args.parts:  # short rounds, many of them (measure_parts)
         _print_parts(measure_parts(min(args.samples, 30 if args.cold else 250),
                                    max(args.repeat, 48 if args.cold else 24), args.delay_ms,
                                    args.cold))
         return
-    r = measure(args.samples, args.repeat, args.delay_ms, args.profile)
+    r = measure(args.samples, args.repeat, args.delay_ms, args.profile, args.vehicle_config)
     if "error" in r:
         raise SystemExit(r["error"])
     print(f"{r['samples']} ATTITUDE samples, {r['frames']} frames, loop delay estimate "
           f"{r['delay_estimate_ms']:.1f} ms")
     print("CPU per sample, each round: mean " + " ".join(f"{v:.1f}" for v in r["mean_us"])
           + " us; p50 " + " ".join(f"{v:.1f}" for v in r["p50_us"]) + " us")
+    print("  of it before the frame's send, p50 each round: "
+          + " ".join(f"{v:.1f}" for v in r["to_send_p50_us"]) + " us")
     if args.profile:
         pstats.Stats(r["profile"]).sort_stats("tottime").print_stats(30)
 
