@@ -8,7 +8,9 @@ offline simulation and the SITL's HOLD check drive too.
 
 Each core is asked once per sample, top to bottom: the machine's answer (a SampleDecision)
 already says what to command if the frame goes out, and whether it did reaches the machine
-with the next sample (Telemetry.last_frame_t).
+with the next sample (Telemetry.last_frame_t). A shell that passes `send` gets the frame the
+moment it is made: what only books the sample (the load estimator's update, the delay
+estimator's record, the supervisor) runs after it, and so is no part of the frame's latency.
 
 It owns every core on that line (angle.py, modes.py, pipeline.py, supervisor.py, delay.py)
 and every reset decision between them: a reboot of the autopilot, a lost link, a controller
@@ -21,7 +23,7 @@ events it returns (events.py) into messages, files and log lines.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -225,8 +227,11 @@ class InspectionLoop:
         return tracker
 
     # --- the per-sample path ------------------------------------------------------------
-    def attitude(self, sample: AttitudeSample) -> Step:
-        """One ATTITUDE sample: at most one frame, and the events it caused."""
+    def attitude(self, sample: AttitudeSample,
+                 send: Callable[[Frame], object] | None = None) -> Step:
+        """One ATTITUDE sample: at most one frame, and the events it caused. `send`, if
+        given, is called with the frame before the sample's bookkeeping, which runs even if
+        `send` raises; the caller sends `step.frame` itself otherwise."""
         events: list[LoopEvent] = []
         boot_ms = sample.boot_ms
         if self._adopt_pending:
@@ -241,7 +246,7 @@ class InspectionLoop:
         if self.invalid_run:
             events.append(SamplesValidAgain(self.invalid_run))
             self.invalid_run = 0
-        return self._answer(verdict, sample, last, events)
+        return self._answer(verdict, sample, last, events, send)
 
     def _refused(self, verdict: Verdict, sample: AttitudeSample,
                  events: list[LoopEvent]) -> None:
@@ -275,9 +280,9 @@ class InspectionLoop:
         return False
 
     def _answer(self, verdict: Verdict, sample: AttitudeSample, last: int | None,
-                events: list[LoopEvent]) -> Step:
-        """A usable sample: the machine, then (streaming) the pipeline, the frame and the
-        supervisor."""
+                events: list[LoopEvent], send: Callable[[Frame], object] | None) -> Step:
+        """A usable sample: the machine, then (streaming) the pipeline, the frame (sent),
+        and the bookkeeping that does not change it."""
         boot_ms, rate = sample.boot_ms, sample.rate
         dt = self.period_s if last is None else (boot_ms - last) / 1000.0
         missed = 0 if last is None else int(dt / self.period_s + 0.5) - 1
@@ -296,25 +301,30 @@ class InspectionLoop:
         out = self.core.step(phi, rate, setpoint, min(dt, MAX_CONTROL_DT_S), t,
                              self.delay_estimator.estimate)
         step.output = out
-        if self.adaptation is not None and machine.state in SUPERVISED_STATES:
-            # The measured state with the torque this sample commanded: the estimator
-            # models the motor lag itself. Re-schedules the controller for the next one.
-            self.adaptation.update(phi, rate, out, min(dt, MAX_CONTROL_DT_S))
-        if not out.fault:
-            step.frame = self._frame(out, setpoint.ref, phi, t, sample.stamp_usec)
-            tel.last_frame_t = t  # the machine books it with the next sample
-            if decision.on_sent is not None:
-                self._issue(decision.on_sent, events)
-        if machine.state in SUPERVISED_STATES:
-            self._escalate(self.supervisor.sample(t, phi - setpoint.ref, out.saturated, dt,
-                                                  max(missed, 0)), events)
+        frame = step.frame = None if out.fault else self._frame(out, setpoint.ref, phi,
+                                                                sample.stamp_usec)
+        try:
+            if frame is not None and send is not None:
+                send(frame)
+        finally:
+            if self.adaptation is not None and machine.state in SUPERVISED_STATES:
+                # The measured state with the torque this sample commanded: the estimator
+                # models the motor lag itself. Re-schedules the controller for the next one.
+                self.adaptation.update(phi, rate, out, min(dt, MAX_CONTROL_DT_S))
+            if frame is not None:
+                self.delay_estimator.frame_sent(frame.time_usec, t, out.controls)
+                tel.last_frame_t = t  # the machine books it with the next sample
+                if decision.on_sent is not None:
+                    self._issue(decision.on_sent, events)
+            if machine.state in SUPERVISED_STATES:
+                self._escalate(self.supervisor.sample(t, phi - setpoint.ref, out.saturated,
+                                                      dt, max(missed, 0)), events)
         return step
 
-    def _frame(self, out: InspectionOutput, ref: float, phi: float, t: float,
-               stamp_usec: int) -> Frame:
+    def _frame(self, out: InspectionOutput, ref: float, phi: float, stamp_usec: int
+               ) -> Frame:
         usec = stamp_usec if stamp_usec > self._last_time_usec else self._last_time_usec + 1
         self._last_time_usec = usec
-        self.delay_estimator.frame_sent(usec, t, out.controls)
         return Frame(usec, out.controls, ref, phi, out.torque)
 
     def track_only(self, boot_ms: int, roll: float, rate: float) -> Verdict:

@@ -162,6 +162,7 @@ class Node:
         self._catch_up, self._catch_up_budget = streams.catch_up_samples, streams.catch_up_budget
         self._period_us = 1e6 / streams.attitude_hz
         self._compute_avg_us = 0.0  # the inspection loop's time a sample, lately (catch_up)
+        self._send_s = 0.0  # the latest frame's send, s (not the loop's compute)
         self._stream_rates = {MSG_ATTITUDE: streams.attitude_hz,
                               MSG_RC_CHANNELS: streams.rc_channels_hz,
                               MSG_SERVO_OUTPUT_RAW: streams.servo_output_hz}
@@ -473,14 +474,14 @@ class Node:
         wall = time.monotonic()
         self.watch.seen(MSG_ATTITUDE, wall)
         stats = self.stats
+        self._send_s = 0.0
         c0 = time.perf_counter()
+        # The frame leaves from inside the loop, before the sample's bookkeeping there.
         step = self.loop.attitude(AttitudeSample(msg.time_boot_ms, msg.roll, msg.rollspeed,
-                                                 time.monotonic_ns() // 1000))
-        compute_us = (time.perf_counter() - c0) * 1e6
+                                                 time.monotonic_ns() // 1000),
+                                  self._send_timed)
+        compute_us = (time.perf_counter() - c0 - self._send_s) * 1e6  # the loop's own
         self._compute_avg_us = catch_up.averaged(self._compute_avg_us, compute_us)
-        if step.frame is not None:
-            with self._doing("frame send"):
-                self._send_frame(step.frame)
         verdict = step.verdict
         if verdict is Verdict.INVALID:
             stats.bad += 1
@@ -529,6 +530,13 @@ class Node:
         send(boot, CompanionValue.REF.encode(), ref)
         send(boot, CompanionValue.PHI.encode(), phi)
         send(boot, CompanionValue.TAU.encode(), torque)
+
+    def _send_timed(self, frame: Frame) -> None:
+        """The loop's send: the frame out, and its time kept apart from the loop's."""
+        s0 = time.perf_counter()
+        with self._doing("frame send"):
+            self._send_frame(frame)
+        self._send_s = time.perf_counter() - s0
 
     def _send_frame(self, frame: Frame) -> None:
         buf = self._frame_encoder.encode(frame.time_usec, ACTUATOR_GROUP, self.sysid,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import pytest
 
@@ -14,7 +15,7 @@ from bimppi_link.adaptation import Adaptation
 from bimppi_link.control.adaptive import AdaptiveIntegralSdreController
 from bimppi_link.events import Guard, PersistEstimate, Say
 from bimppi_link.identify import PlantParameters
-from bimppi_link.inspection_loop import AttitudeSample, InspectionLoop
+from bimppi_link.inspection_loop import AttitudeSample, Frame, InspectionLoop
 from bimppi_link.link import settings as companion_settings
 from bimppi_link.modes import State
 from bimppi_link.plant import wrap_pi
@@ -51,6 +52,8 @@ class World:
         self.dynamic = False  # the vehicle moves only once it is pressed on in I
         self.roll_override: float | None = None
         self.plan_errors: list[float] = []  # rad, phi - ref of the samples in I-PLAN
+        self.send: Callable[[Frame], object] | None = None  # the loop's send, if any
+        self.frames: list[Frame] = []
 
     def sample(self, n: int = 1) -> None:
         alpha = 1.0 - math.exp(-DT / MOTOR_LAG_S)
@@ -58,7 +61,10 @@ class World:
             self.boot_ms += 5
             self.usec += 5000
             roll = wrap_pi(self.phi) if self.roll_override is None else self.roll_override
-            step = self.loop.attitude(AttitudeSample(self.boot_ms, roll, self.rate, self.usec))
+            step = self.loop.attitude(AttitudeSample(self.boot_ms, roll, self.rate, self.usec),
+                                      self.send)
+            if step.frame is not None:
+                self.frames.append(step.frame)
             if step.state is State.PLAN and step.setpoint is not None:
                 self.plan_errors.append(step.phi - step.setpoint.ref)
             if not self.dynamic:
