@@ -3,7 +3,7 @@ pymavlink echo (benchmarks/echo.py) answering the same SITL, each behind the tim
 proxy (benchmarks/probe.py), at one ATTITUDE rate. Figures only, never asserts.
 
     python benchmarks/e2e.py [--rates 50 100 200 400] [--seconds S] [--share F]
-                             [--companion-config YAML | --together]
+                             [--companion-config YAML | --together] [--vehicle-config NAME]
 
 Per run: latency ATTITUDE -> frame (p50, p99, max), samples unanswered (skipped), the
 answerer's CPU (% of one core and us per answered sample), frame gaps, and the autopilot's
@@ -12,7 +12,8 @@ HOLDs during the window. --share F puts the answerer under a CPU quota of F of o
 companion a settings file, e.g. with the `host:` levers (docs/install.md); with it, the
 default companion runs too, beside it in the same run, as the baseline. --together runs
 the companion's stack and the echo's at once and measures both over the same window (by
-default one runs after the other).
+default one runs after the other). --vehicle-config flies the companion with another
+shipped vehicle configuration (e.g. adaptive: the load estimator runs every sample).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from typing import Any
 from probe import Probe
 from quota import CpuQuota
 
+from bimppi_link.config import SHIPPED
 from bimppi_link.harness import AUTOPILOT, NODE, Session
 from bimppi_link.processes import (
     Proc,
@@ -78,9 +80,9 @@ class StallLoggingSession(Session):
 
 def session(out: Path, rate_hz: float, link: Any, stall_log: Path | None,
             threshold_ms: float, companion_config: Path | None = None,
-            slow_disk_ms: float | None = None) -> Session:
+            slow_disk_ms: float | None = None, vehicle_config: str = "tuned") -> Session:
     kw: dict[str, Any] = {"scenario": None, "seed": 1, "speedup": 1.0,
-                          "vehicle_config": "tuned", "autopilot_link": link,
+                          "vehicle_config": vehicle_config, "autopilot_link": link,
                           "node_extra": ["--attitude-hz", f"{rate_hz:g}"],
                           "companion_config": companion_config}
     if stall_log is None:
@@ -109,14 +111,16 @@ Measure = Callable[[float], dict[str, Any]]  # seconds -> the answerer's row
 def companion(rate_hz: float, seconds: float, share: float | None = None,
               out: Path | None = None, stall_log: Path | None = None,
               threshold_ms: float = 5.0, companion_config: Path | None = None,
-              fifo: int | None = None, slow_disk_ms: float | None = None) -> dict[str, Any]:
-    """The companion in regime I on the pipe top (tuned configuration, seed 1); with
+              fifo: int | None = None, slow_disk_ms: float | None = None,
+              vehicle_config: str = "tuned") -> dict[str, Any]:
+    """The companion in regime I on the pipe top (seed 1; `vehicle_config`, the tuned
+    configuration by default, is the companion's: the SITL vehicle is the same); with
     `stall_log`, under the stall monitor (benchmarks/instrumented_node.py); with `fifo`,
     at SCHED_FIFO `fifo` and the SITL and the probe at `fifo` + 1 (needs root or
     RLIMIT_RTPRIO); with `slow_disk_ms` (and `stall_log`), on a disk whose renames, fsyncs
     and free-space checks each wait that long (instrumented_node.py --slow-disk)."""
     with companion_ready(rate_hz, share, out, stall_log, threshold_ms, companion_config,
-                         fifo, slow_disk_ms) as measure:
+                         fifo, slow_disk_ms, vehicle_config) as measure:
         return measure(seconds)
 
 
@@ -124,7 +128,8 @@ def companion(rate_hz: float, seconds: float, share: float | None = None,
 def companion_ready(rate_hz: float, share: float | None = None, out: Path | None = None,
                     stall_log: Path | None = None, threshold_ms: float = 5.0,
                     companion_config: Path | None = None, fifo: int | None = None,
-                    slow_disk_ms: float | None = None) -> Iterator[Measure]:
+                    slow_disk_ms: float | None = None, vehicle_config: str = "tuned"
+                    ) -> Iterator[Measure]:
     """The companion of `companion()` up, armed, in I and settled: yields its measurement
     (a row with "error" if it never got there), then takes it all down."""
     with tempfile.TemporaryDirectory(prefix="bimppi-e2e-") as tmp:
@@ -138,7 +143,7 @@ def companion_ready(rate_hz: float, share: float | None = None, out: Path | None
         if fifo is not None:
             companion_config = pi_scheduling(fifo, Path(tmp))
         s = session(where / "run", rate_hz, link, stall_log, threshold_ms, companion_config,
-                    slow_disk_ms)
+                    slow_disk_ms, vehicle_config)
         if fifo is not None:
             assert s.sitl is not None
             autopilot_at_fifo([s.sitl.popen.pid, *(p.pid for p in probes)], fifo)
@@ -235,23 +240,26 @@ def _ratios(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
 
 
 def side_by_side(rate_hz: float, seconds: float, share: float | None = None,
-                 companion_config: Path | None = None) -> dict[str, Any]:
-    c = companion(rate_hz, seconds, share)
+                 companion_config: Path | None = None, vehicle_config: str = "tuned"
+                 ) -> dict[str, Any]:
+    c = companion(rate_hz, seconds, share, vehicle_config=vehicle_config)
     e = echo(rate_hz, seconds, share)
     row = {"rate_hz": rate_hz, "companion": c, "echo": e, "ratio": _ratios(c, e)}
     if companion_config is not None:
-        configured = companion(rate_hz, seconds, share, companion_config=companion_config)
+        configured = companion(rate_hz, seconds, share, companion_config=companion_config,
+                               vehicle_config=vehicle_config)
         row["configured"] = configured
         row["ratio_configured"] = _ratios(configured, e)
     return row
 
 
-def together(rate_hz: float, seconds: float, share: float | None = None) -> dict[str, Any]:
+def together(rate_hz: float, seconds: float, share: float | None = None,
+             vehicle_config: str = "tuned") -> dict[str, Any]:
     """The companion and the echo measured over the same window, each with its own SITL
     and proxy. One after the other (side_by_side), the host's changes of speed between the
     two windows go into their ratio; here they reach both alike. The two stacks share the
     cores, so each also loads the other: the absolute figures are not side_by_side's."""
-    with companion_ready(rate_hz, share) as companion_measure, \
+    with companion_ready(rate_hz, share, vehicle_config=vehicle_config) as companion_measure, \
             echo_ready(rate_hz, share) as echo_measure:
         rows: dict[str, dict[str, Any]] = {}
 
@@ -289,17 +297,22 @@ def main() -> None:
                    help="also run the companion with these settings (e.g. host: levers)")
     p.add_argument("--together", action="store_true",
                    help="measure the companion and the echo over the same window")
+    p.add_argument("--vehicle-config", default="tuned", choices=sorted(SHIPPED),
+                   help="the companion's shipped vehicle configuration (default tuned)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     if args.together and args.companion_config is not None:
         p.error("--together measures the default companion only: drop --companion-config")
     rows = []
     for rate in args.rates:
-        r = together(rate, args.seconds, args.share) if args.together else \
-            side_by_side(rate, args.seconds, args.share, args.companion_config)
+        r = together(rate, args.seconds, args.share, args.vehicle_config) if args.together \
+            else side_by_side(rate, args.seconds, args.share, args.companion_config,
+                              args.vehicle_config)
         rows.append(r)
         print(f"{rate:g} Hz, {args.seconds:g} s" + (f", CPU quota {args.share:g}"
                                                      if args.share else "")
+              + (f", the {args.vehicle_config} configuration"
+                 if args.vehicle_config != "tuned" else "")
               + (", both in the same window" if args.together else ""), flush=True)
         print(line("companion", r["companion"]))
         print(line("echo", r["echo"]))

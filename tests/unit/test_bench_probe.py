@@ -117,7 +117,7 @@ def test_together_measures_the_companion_and_the_echo_over_the_same_window(
 
     def ready(me: str, other: str, cpu_us: float) -> Any:
         @contextlib.contextmanager
-        def up(_rate: float, _share: float | None = None) -> Iterator[Any]:
+        def up(_rate: float, _share: float | None = None, **_kw: Any) -> Iterator[Any]:
             def measure(seconds: float) -> dict[str, Any]:
                 began[me].set()
                 overlapped = began[other].wait(timeout=30.0)
@@ -132,6 +132,16 @@ def test_together_measures_the_companion_and_the_echo_over_the_same_window(
     assert row["companion"]["overlapped"] and row["echo"]["overlapped"]
     assert row["ratio"] == {"p50_ms": 1.0, "cpu_us_per_answer": 1.5}
     assert row["together"] is True
+
+
+def test_e2e_flies_the_companion_with_the_vehicle_configuration_asked_for(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    e2e = bench("e2e")
+    made: list[dict[str, Any]] = []
+    monkeypatch.setattr(e2e, "Session", lambda _out, **kw: made.append(kw))
+    e2e.session(tmp_path, 400.0, None, None, 5.0)
+    e2e.session(tmp_path, 400.0, None, None, 5.0, vehicle_config="adaptive")
+    assert [kw["vehicle_config"] for kw in made] == ["tuned", "adaptive"]
 
 
 def test_percentile_nearest_rank() -> None:
@@ -188,17 +198,22 @@ def test_spread_reports_median_and_range_and_ignores_nan() -> None:
     assert (s["median"], s["min"], s["max"]) == (2.0, 1.0, 3.0)
 
 
-def test_bench_sample_answers_every_sample_and_its_echo_sets_the_delay() -> None:
+@pytest.mark.parametrize("vehicle_config", ["tuned", "adaptive"])
+def test_bench_sample_answers_every_sample_and_its_echo_sets_the_delay(
+        vehicle_config: str) -> None:
     """benchmarks/bench_sample.py drives a real node on loopback: it streams in I, answers
     every sample with one frame, and the echoes it plays reach the delay estimator (its
-    CPU figures are only checked to exist)."""
-    row = bench("bench_sample").measure(samples=60, repeat=2, delay_ms=10.0)
+    CPU figures are only checked to exist, the part before the send to be within the
+    round)."""
+    row = bench("bench_sample").measure(samples=60, repeat=2, delay_ms=10.0,
+                                        vehicle_config=vehicle_config)
     assert "error" not in row, row.get("error")
     assert row["samples"] == 120 and row["frames"] == 120
     # Frames applied 10 ms after their sample, by the samples' own clock: that estimate.
     assert row["delay_estimate_ms"] == pytest.approx(10.0, abs=1e-6)
-    assert len(row["mean_us"]) == len(row["p50_us"]) == 2
-    assert all(v > 0 for v in row["mean_us"] + row["p50_us"])
+    assert len(row["mean_us"]) == len(row["p50_us"]) == len(row["to_send_p50_us"]) == 2
+    assert all(v > 0 for v in row["mean_us"] + row["p50_us"] + row["to_send_p50_us"])
+    assert all(s <= r for s, r in zip(row["to_send_p50_us"], row["p50_us"], strict=True))
 
 
 @pytest.mark.parametrize("cold", [False, True])
